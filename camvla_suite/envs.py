@@ -1,0 +1,203 @@
+"""Build robosuite tasks as gymnasium environments.
+
+:func:`make_env` is the one entry point: it creates the robosuite task with the settings this
+project relies on (no robosuite-side camera observations, soft resets, no ``done`` on the
+horizon), optionally rotates the robot base about the world vertical (to test frames with a base
+that is not aligned with the world) and decimates the visual meshes for fast offscreen rendering,
+then wraps it in :class:`wrappers.RobosuiteAdapter`.
+
+Example:
+    >>> import camvla_suite
+    >>> env = camvla_suite.make_env("Lift", robot="Panda", camera="agentview", image_size=84)
+    >>> obs, info = env.reset(seed=0)
+    >>> obs["image"].shape, obs["image"].dtype
+    ((84, 84, 3), dtype('uint8'))
+    >>> env.close()
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the first mujoco import
+
+#: The single-arm robots whose default arm controller is OSC_POSE with delta input in the base frame.
+SUPPORTED_ROBOTS = ("Panda", "Sawyer", "UR5e", "IIWA", "Jaco", "Kinova3")
+
+#: Render qualities: "fast" decimates visual-only meshes and turns off floor reflection.
+RENDER_QUALITIES = ("fast", "full")
+
+
+def make_env(
+    task: str,
+    robot: str = "Panda",
+    camera: str | Sequence[str] = "agentview",
+    image_size: int | tuple[int, int] = 84,
+    *,
+    render_quality: str = "fast",
+    hard_reset: bool = False,
+    horizon: int | None = None,
+    control_freq: float = 20,
+    terminate_on_success: bool = False,
+    object_obs: bool = False,
+    base_yaw_deg: float = 0.0,
+    render_size: int | tuple[int, int] | None = None,
+    seed: int | None = None,
+    **robosuite_kwargs: Any,
+):
+    """Create a robosuite manipulation task wrapped as a gymnasium environment.
+
+    Args:
+        task: robosuite environment name, e.g. ``"Lift"``, ``"Stack"``, ``"PickPlaceCan"``.
+        robot: a single-arm robot, one of :data:`SUPPORTED_ROBOTS` (others may work if their arm
+            runs OSC_POSE with delta input in the base frame; the adapter checks it).
+        camera: the observing camera (``obs["image"]``), or a sequence whose first entry is the
+            observing camera and whose others appear as ``obs["image_<name>"]``.
+        image_size: image side in pixels, or ``(height, width)``.
+        render_quality: ``"fast"`` (decimated visual meshes, no floor reflection; physics is
+            untouched) or ``"full"`` (stock robosuite visuals).
+        hard_reset: rebuild the simulation on every reset, as stock robosuite does (~1.8 s per reset
+            here instead of ~70 ms). Off by default; note that Lift re-samples its cube size only on a
+            hard reset.
+        horizon: episode length in control steps after which ``truncated`` is set; robosuite's task
+            default when None.
+        control_freq: control steps per simulated second.
+        terminate_on_success: set ``terminated`` when the task succeeds.
+        object_obs: add ``obs["object"]``, the task's privileged object state (float32).
+        base_yaw_deg: rotate the robot base about the world vertical by this angle (degrees).
+        render_size: size of ``env.render()`` frames; the image size when None.
+        seed: seed of robosuite's RNG before the first ``reset``; ``reset(seed=...)`` re-seeds it.
+        **robosuite_kwargs: forwarded to ``robosuite.make`` (e.g. ``controller_configs``).
+
+    Returns:
+        A :class:`wrappers.RobosuiteAdapter`.
+
+    Raises:
+        ValueError: unknown task, render quality or bad sizes; a robot/controller that is not a
+            single arm with delta OSC_POSE in the base frame.
+    """
+    import robosuite
+
+    from wrappers.robosuite_adapter import RobosuiteAdapter
+
+    if render_quality not in RENDER_QUALITIES:
+        raise ValueError(f"render_quality must be one of {RENDER_QUALITIES}, got {render_quality!r}")
+    if task not in robosuite.ALL_ENVIRONMENTS:
+        raise ValueError(f"unknown robosuite task {task!r}; known: {sorted(robosuite.ALL_ENVIRONMENTS)}")
+    if not isinstance(robot, str):
+        raise ValueError(f"robot must be the name of one single-arm robot, got {robot!r}")
+    if not np.isfinite(base_yaw_deg):
+        raise ValueError(f"base_yaw_deg must be finite, got {base_yaw_deg}")
+    cameras = [camera] if isinstance(camera, str) else list(camera)
+    if not cameras:
+        raise ValueError("camera must name at least one camera")
+    height, width = _size_pair(image_size, "image_size")
+    render_hw = _size_pair(render_size, "render_size") if render_size is not None else (height, width)
+    for key in ("use_camera_obs", "has_renderer", "has_offscreen_renderer", "ignore_done"):
+        if key in robosuite_kwargs:
+            raise ValueError(f"{key} is managed by make_env and cannot be overridden")
+    if horizon is not None:
+        if int(horizon) < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon}")
+        robosuite_kwargs["horizon"] = int(horizon)
+
+    env_cls = _task_class(robosuite.environments.base.REGISTERED_ENVS[task], render_quality == "fast")
+    rs_env = env_cls(
+        robots=robot,
+        has_renderer=False,
+        has_offscreen_renderer=True,
+        use_camera_obs=False,  # the adapter renders itself, after the step, from a consistent state
+        use_object_obs=True,
+        ignore_done=True,  # the adapter reports the horizon as `truncated`
+        hard_reset=hard_reset,
+        control_freq=control_freq,
+        seed=seed,
+        camvla_base_yaw_deg=float(base_yaw_deg),
+        **robosuite_kwargs,
+    )
+    return RobosuiteAdapter(
+        rs_env,
+        cameras=cameras,
+        image_size=(height, width),
+        render_size=render_hw,
+        terminate_on_success=terminate_on_success,
+        object_obs=object_obs,
+    )
+
+
+def _size_pair(size: int | tuple[int, int], name: str) -> tuple[int, int]:
+    pair = (size, size) if np.isscalar(size) else tuple(size)
+    if len(pair) != 2 or any(int(s) != s or int(s) < 8 for s in pair):
+        raise ValueError(f"{name} must be an int >= 8 or (height, width) of such ints, got {size!r}")
+    return int(pair[0]), int(pair[1])
+
+
+@functools.lru_cache(maxsize=None)
+def _task_class(base_cls: type, fast_render: bool) -> type:
+    """A subclass of a robosuite task that edits its model before every compile.
+
+    robosuite rebuilds the model from ``_load_model`` on each hard reset, so model edits (base
+    rotation, decimated meshes) must live there to survive it. The subclass is cached per task so
+    robosuite's registry gains one entry per task, not one per env.
+    """
+
+    def __init__(self, *args, camvla_base_yaw_deg: float = 0.0, **kwargs):
+        self._camvla_base_yaw_deg = camvla_base_yaw_deg
+        base_cls.__init__(self, *args, **kwargs)
+
+    def _load_model(self):
+        base_cls._load_model(self)
+        if self._camvla_base_yaw_deg != 0.0:
+            for robot in self.robots:
+                robot.robot_model.set_base_ori(np.array([0.0, 0.0, np.deg2rad(self._camvla_base_yaw_deg)]))
+        if fast_render:
+            from camvla_suite.rendering import apply_fast_rendering
+
+            self._camvla_render_report = apply_fast_rendering(self.model)
+
+    suffix = "Fast" if fast_render else "Full"
+    return type(f"{base_cls.__name__}_Camvla{suffix}", (base_cls,), {"__init__": __init__, "_load_model": _load_model})
+
+
+#: Pivot choices of :func:`make_orbit`.
+PIVOTS = ("workspace", "base")
+
+
+def workspace_height(rs_env) -> float:
+    """Height (world z) of the task's work surface: the table top, or the bins' floor for PickPlace."""
+    if hasattr(rs_env, "table_offset"):
+        return float(np.asarray(rs_env.table_offset)[2])
+    if hasattr(rs_env, "bin1_pos"):
+        return float(np.asarray(rs_env.bin1_pos)[2])
+    raise ValueError(f"{type(rs_env).__name__} has no table or bins; pass an explicit pivot (3 numbers)")
+
+
+def make_orbit(env, camera: str | None = None, pivot: str | Sequence[float] = "workspace"):
+    """The :class:`~camvla_suite.views.Orbit` of a camera of a :class:`~wrappers.RobosuiteAdapter`.
+
+    Args:
+        env: the adapter (or any wrapper around it).
+        camera: camera name (default: the observing camera).
+        pivot: ``"workspace"`` (where the canonical camera's optical axis meets the work surface:
+            azimuth 0 is then exactly the canonical camera), ``"base"`` (the robot base, the
+            paper's choice) or a world point (3,).
+    """
+    from camvla_suite.views import Orbit
+
+    adapter = env.unwrapped
+    T_world_cam, fovy = adapter.canonical_camera_pose(camera)
+    if isinstance(pivot, str):
+        if pivot == "workspace":
+            return Orbit.from_camera(T_world_cam, fovy, surface_height=workspace_height(adapter.rs_env))
+        if pivot == "base":
+            return Orbit.from_camera(T_world_cam, fovy, pivot=adapter.T_world_base()[:3, 3])
+        raise ValueError(f"pivot must be one of {PIVOTS} or a world point (3,), got {pivot!r}")
+    point = np.asarray(pivot, dtype=np.float64)
+    if point.shape != (3,) or not np.all(np.isfinite(point)):
+        raise ValueError(f"pivot must be one of {PIVOTS} or 3 finite numbers, got {pivot!r}")
+    return Orbit.from_camera(T_world_cam, fovy, pivot=point)

@@ -1,0 +1,39 @@
+"""A tiny fake env that records the action it received, for exact unit tests of action wrappers."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+
+class RecordingEnv(gym.Env):
+    """7-D Box action in [-1, 1]; reports a fixed ``T_base_cam``; records every action it executes."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, T_base_cam: np.ndarray | None = None):
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (7,), np.float32)
+        self.observation_space = gym.spaces.Dict(
+            {
+                "image": gym.spaces.Box(0, 255, (8, 8, 3), np.uint8),
+                "proprio": gym.spaces.Box(-np.inf, np.inf, (8,), np.float32),
+            }
+        )
+        self.T_base_cam = np.eye(4) if T_base_cam is None else np.asarray(T_base_cam, dtype=np.float64)
+        self.proprio = np.zeros(8, dtype=np.float32)
+        self.actions: list[np.ndarray] = []
+
+    def _obs(self):
+        return {"image": np.zeros((8, 8, 3), np.uint8), "proprio": self.proprio.copy()}
+
+    def _info(self):
+        return {"T_base_cam": self.T_base_cam.copy()}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.actions = []
+        return self._obs(), self._info()
+
+    def step(self, action):
+        self.actions.append(np.array(action, dtype=np.float64))
+        return self._obs(), 0.0, False, False, self._info()
