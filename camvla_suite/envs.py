@@ -36,7 +36,7 @@ RENDER_QUALITIES = ("fast", "full")
 def make_env(
     task: str,
     robot: str = "Panda",
-    camera: str | Sequence[str] = "agentview",
+    camera: str | Sequence[str] | None = "agentview",
     image_size: int | tuple[int, int] = 84,
     *,
     render_quality: str = "fast",
@@ -57,7 +57,9 @@ def make_env(
         robot: a single-arm robot, one of :data:`SUPPORTED_ROBOTS` (others may work if their arm
             runs OSC_POSE with delta input in the base frame; the adapter checks it).
         camera: the observing camera (``obs["image"]``), or a sequence whose first entry is the
-            observing camera and whose others appear as ``obs["image_<name>"]``.
+            observing camera and whose others appear as ``obs["image_<name>"]``; None for no
+            images at all (privileged-state rollouts, e.g. collecting demonstrations whose images
+            are rendered later from the saved states).
         image_size: image side in pixels, or ``(height, width)``.
         render_quality: ``"fast"`` (decimated visual meshes, no floor reflection; physics is
             untouched) or ``"full"`` (stock robosuite visuals).
@@ -82,6 +84,7 @@ def make_env(
             single arm with delta OSC_POSE in the base frame.
     """
     import robosuite
+    from robosuite.environments.manipulation.two_arm_env import TwoArmEnv
 
     from wrappers.robosuite_adapter import RobosuiteAdapter
 
@@ -93,9 +96,7 @@ def make_env(
         raise ValueError(f"robot must be the name of one single-arm robot, got {robot!r}")
     if not np.isfinite(base_yaw_deg):
         raise ValueError(f"base_yaw_deg must be finite, got {base_yaw_deg}")
-    cameras = [camera] if isinstance(camera, str) else list(camera)
-    if not cameras:
-        raise ValueError("camera must name at least one camera")
+    cameras = [] if camera is None else [camera] if isinstance(camera, str) else list(camera)
     height, width = _size_pair(image_size, "image_size")
     render_hw = _size_pair(render_size, "render_size") if render_size is not None else (height, width)
     for key in ("use_camera_obs", "has_renderer", "has_offscreen_renderer", "ignore_done"):
@@ -106,7 +107,10 @@ def make_env(
             raise ValueError(f"horizon must be >= 1, got {horizon}")
         robosuite_kwargs["horizon"] = int(horizon)
 
-    env_cls = _task_class(robosuite.environments.base.REGISTERED_ENVS[task], render_quality == "fast")
+    task_cls = robosuite.environments.base.REGISTERED_ENVS[task]
+    if issubclass(task_cls, TwoArmEnv):
+        raise ValueError(f"{task} is a two-arm task; camvla_suite supports single-arm tasks (one hand-eye, one base)")
+    env_cls = _task_class(task_cls, render_quality == "fast")
     rs_env = env_cls(
         robots=robot,
         has_renderer=False,
@@ -137,7 +141,7 @@ def _size_pair(size: int | tuple[int, int], name: str) -> tuple[int, int]:
     return int(pair[0]), int(pair[1])
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _task_class(base_cls: type, fast_render: bool) -> type:
     """A subclass of a robosuite task that edits its model before every compile.
 
@@ -165,27 +169,39 @@ def _task_class(base_cls: type, fast_render: bool) -> type:
 
 
 #: Pivot choices of :func:`make_orbit`.
-PIVOTS = ("workspace", "base")
+PIVOTS = ("workspace", "optical_axis", "base")
+
+#: The workspace pivot sits this far above the work surface: the middle of the volume the hand
+#: works in (objects on the table, the gripper above them), so both stay in frame at every azimuth.
+WORKSPACE_PIVOT_HEIGHT = 0.1
 
 
-def workspace_height(rs_env) -> float:
-    """Height (world z) of the task's work surface: the table top, or the bins' floor for PickPlace."""
+def work_surface_centre(rs_env) -> np.ndarray:
+    """World point at the centre of the task's work surface: the table top, or between PickPlace's bins."""
+    if hasattr(rs_env, "bin1_pos") and hasattr(rs_env, "bin2_pos"):
+        return (np.asarray(rs_env.bin1_pos, dtype=np.float64) + np.asarray(rs_env.bin2_pos, dtype=np.float64)) / 2
     if hasattr(rs_env, "table_offset"):
-        return float(np.asarray(rs_env.table_offset)[2])
-    if hasattr(rs_env, "bin1_pos"):
-        return float(np.asarray(rs_env.bin1_pos)[2])
+        return np.asarray(rs_env.table_offset, dtype=np.float64).copy()
     raise ValueError(f"{type(rs_env).__name__} has no table or bins; pass an explicit pivot (3 numbers)")
+
+
+def workspace_centre(rs_env) -> np.ndarray:
+    """The default orbit pivot: :data:`WORKSPACE_PIVOT_HEIGHT` above the work surface's centre."""
+    return work_surface_centre(rs_env) + np.array([0.0, 0.0, WORKSPACE_PIVOT_HEIGHT])
 
 
 def make_orbit(env, camera: str | None = None, pivot: str | Sequence[float] = "workspace"):
     """The :class:`~camvla_suite.views.Orbit` of a camera of a :class:`~wrappers.RobosuiteAdapter`.
 
+    Azimuth 0 is always the canonical camera's position; the camera looks at the pivot.
+
     Args:
         env: the adapter (or any wrapper around it).
         camera: camera name (default: the observing camera).
-        pivot: ``"workspace"`` (where the canonical camera's optical axis meets the work surface:
-            azimuth 0 is then exactly the canonical camera), ``"base"`` (the robot base, the
-            paper's choice) or a world point (3,).
+        pivot: ``"workspace"`` (10 cm above the centre of the table top, or between PickPlace's
+            bins: objects and gripper stay in frame on every azimuth), ``"optical_axis"`` (where the canonical camera's
+            optical axis meets the work surface: azimuth 0 is then exactly the canonical camera),
+            ``"base"`` (the robot base, the paper's choice) or a world point (3,).
     """
     from camvla_suite.views import Orbit
 
@@ -193,7 +209,10 @@ def make_orbit(env, camera: str | None = None, pivot: str | Sequence[float] = "w
     T_world_cam, fovy = adapter.canonical_camera_pose(camera)
     if isinstance(pivot, str):
         if pivot == "workspace":
-            return Orbit.from_camera(T_world_cam, fovy, surface_height=workspace_height(adapter.rs_env))
+            return Orbit.from_camera(T_world_cam, fovy, pivot=workspace_centre(adapter.rs_env))
+        if pivot == "optical_axis":
+            surface = work_surface_centre(adapter.rs_env)[2]
+            return Orbit.from_camera(T_world_cam, fovy, surface_height=surface)
         if pivot == "base":
             return Orbit.from_camera(T_world_cam, fovy, pivot=adapter.T_world_base()[:3, 3])
         raise ValueError(f"pivot must be one of {PIVOTS} or a world point (3,), got {pivot!r}")

@@ -1,11 +1,13 @@
 """Camera views: orbit poses about a vertical axis through a pivot, always looking at the pivot.
 
 A :class:`View` is azimuth, elevation, radius, roll and fovy. Fields left ``None`` take the value
-of the task's canonical camera (e.g. ``agentview``), so ``View()`` *is* the canonical view. An
-:class:`Orbit` turns a view into a camera pose for one env: it is built from the canonical camera
-and a pivot. With the default pivot, the workspace centre (where the canonical camera's optical
-axis meets the work surface), ``View(azimuth_deg=0)`` reproduces the canonical camera exactly;
-the paper's pivot, the robot base, is ``pivot="base"``.
+of the task's canonical camera (e.g. ``agentview``). An :class:`Orbit` turns a view into a
+camera pose for one env: it is built from the canonical camera and a pivot; ``View()`` is the
+canonical camera's position, aimed at the pivot. The default pivot is the workspace centre (10 cm
+above the table top's centre), so every azimuth keeps the objects in frame; with the pivot where the
+canonical camera's optical axis meets the table (``pivot="optical_axis"``), ``View()``
+reproduces the canonical camera exactly; the paper's pivot, the robot base, is ``pivot="base"``
+(see :func:`camvla_suite.envs.make_orbit`).
 
 Conventions: world z is up; azimuth is measured counter-clockwise seen from above, relative to the
 canonical camera's azimuth about the pivot; elevation is the angle of the camera above the
@@ -103,8 +105,13 @@ class Orbit:
     roll0_deg: float = 0.0
 
     @classmethod
-    def from_camera(cls, T_world_cam: np.ndarray, fovy_deg: float, pivot: np.ndarray | None = None,
-                    surface_height: float | None = None) -> Orbit:
+    def from_camera(
+        cls,
+        T_world_cam: np.ndarray,
+        fovy_deg: float,
+        pivot: np.ndarray | None = None,
+        surface_height: float | None = None,
+    ) -> Orbit:
         """Orbit through a canonical camera pose.
 
         Args:
@@ -153,7 +160,9 @@ class Orbit:
         azimuth = np.radians(self.azimuth0_deg + view.azimuth_deg)
         elevation = np.radians(view.elevation_deg)
         pivot = np.asarray(self.pivot)
-        direction = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+        direction = np.array(
+            [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)]
+        )
         eye = pivot + view.radius * direction
         target = pivot + np.asarray(view.look_at_offset)
         R_world_cam = geometry.look_at(eye, target, roll_deg=self.roll0_deg + view.roll_deg)
@@ -191,7 +200,7 @@ class ViewGrid(Sequence):
 
     @classmethod
     def named(cls, name: str) -> ViewGrid:
-        """``"train15"``, ``"train30"``, ``"train45"``, ``"test"`` (5-deg vs train15), ``"test_vs_train30"``, ``"canonical"``."""
+        """A grid by name: ``train15/30/45``, ``test`` (5-deg vs train15), ``test_vs_trainN``, ``canonical``."""
         if name == "canonical":
             return cls([View(seen=True)], name="canonical")
         if name.startswith("train") and name[5:].isdigit():
@@ -295,7 +304,9 @@ class DriftingCamera:
     def __post_init__(self):
         shortest, longest = self.period_steps
         if not 0 < shortest <= longest:
-            raise ValueError(f"period_steps must be (shortest, longest) with 0 < shortest <= longest, got {self.period_steps}")
+            raise ValueError(
+                f"period_steps must be (shortest, longest) with 0 < shortest <= longest, got {self.period_steps}"
+            )
         if self.n_components < 1:
             raise ValueError(f"n_components must be >= 1, got {self.n_components}")
         for name in ("azimuth_deg", "elevation_deg", "radius", "roll_deg"):

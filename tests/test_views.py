@@ -54,7 +54,9 @@ def test_orbit_geometry(orbit):
         assert np.linalg.norm(eye - pivot) == pytest.approx(orbit.radius, abs=1e-9)
         assert eye[2] - pivot[2] == pytest.approx(orbit.radius * np.sin(np.radians(orbit.elevation_deg)), abs=1e-9)
         # looks at the pivot: the pivot projects to the image centre
-        uv, depth = geometry.project_points(geometry.intrinsics_from_fovy(45, 84, 84), geometry.pose_inverse(T), pivot[None])
+        uv, depth = geometry.project_points(
+            geometry.intrinsics_from_fovy(45, 84, 84), geometry.pose_inverse(T), pivot[None]
+        )
         np.testing.assert_allclose(uv[0], [42.0, 42.0], atol=1e-6)
         assert depth[0] == pytest.approx(orbit.radius)
         # azimuth is the angle turned about the vertical through the pivot, counter-clockwise from above
@@ -114,7 +116,9 @@ def test_drifting_camera_is_smooth_bounded_and_starts_at_base(orbit):
     max_step = 2 * np.pi * 10 / 50
     assert np.max(np.abs(np.diff(az))) <= max_step + 1e-9
     poses = [orbit.camera_pose(v)[0] for v in views]
-    step_rot = [geometry.rotation_distance_deg(a[:3, :3], b[:3, :3]) for a, b in zip(poses, poses[1:])]
+    step_rot = [
+        geometry.rotation_distance_deg(a[:3, :3], b[:3, :3]) for a, b in zip(poses[:-1], poses[1:], strict=True)
+    ]
     assert max(step_rot) < 2.0  # degrees per control step: smooth
     with pytest.raises(ValueError, match="period_steps"):
         DriftingCamera(period_steps=(100, 10))

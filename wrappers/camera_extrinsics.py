@@ -67,18 +67,24 @@ class RandomizeCameraExtrinsics(gym.Wrapper):
     ):
         super().__init__(env)
         if not isinstance(env.unwrapped, RobosuiteAdapter):
-            raise TypeError(f"RandomizeCameraExtrinsics needs a RobosuiteAdapter underneath, got {type(env.unwrapped).__name__}")
+            raise TypeError(
+                f"RandomizeCameraExtrinsics needs a RobosuiteAdapter underneath, got {type(env.unwrapped).__name__}"
+            )
         if isinstance(views, View):
             views = ViewGrid([views], name="fixed")
         elif isinstance(views, Sequence) and not isinstance(views, ViewGrid):
             views = ViewGrid(list(views))
         if not isinstance(views, (ViewGrid, ViewSampler)):
-            raise TypeError(f"views must be a ViewGrid, a sequence of View, a ViewSampler or a View, got {type(views).__name__}")
+            raise TypeError(
+                f"views must be a ViewGrid, a sequence of View, a ViewSampler or a View, got {type(views).__name__}"
+            )
         if drift is not None and not isinstance(drift, DriftingCamera):
             raise TypeError(f"drift must be a DriftingCamera or None, got {type(drift).__name__}")
         self.views = views
         self.drift = drift
         self.camera = camera or env.unwrapped.camera
+        if self.camera is None:
+            raise ValueError("RandomizeCameraExtrinsics needs a camera to move; the env was made with camera=None")
         self.orbit = make_orbit(env, self.camera, pivot)
         self._rng = np.random.default_rng()
         self._track = None

@@ -44,7 +44,9 @@ class CameraFrameProprio(gym.Wrapper):
         if not isinstance(space, gym.spaces.Dict) or "proprio" not in space.spaces:
             raise ValueError(f"CameraFrameProprio needs a Dict observation with 'proprio', got {space}")
         if space["proprio"].shape[0] < 6:
-            raise ValueError(f"'proprio' must start with eef position and axis-angle (>= 6 dims), got {space['proprio'].shape}")
+            raise ValueError(
+                f"'proprio' must start with eef position and axis-angle (>= 6 dims), got {space['proprio'].shape}"
+            )
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)

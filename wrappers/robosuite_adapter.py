@@ -18,7 +18,9 @@ into float boxes. This adapter fixes each of those:
   observing camera, ``success`` and ``is_success`` (the key SB3 reads).
 
 The action is robosuite's 7-D ``[dp (3), dr (3, axis-angle), g]`` in ``[-1, 1]``, in the base frame
-(OSC_POSE, delta input). Anything else is rejected in ``__init__`` with the reason.
+(OSC_POSE, delta input). Tasks whose tool has no gripper dof (Wipe) keep the same 7-D layout, so
+one policy can serve every task; their ``g`` is ignored. Anything else (another controller,
+absolute input, several arms) is rejected in ``__init__`` with the reason.
 
 Example:
     >>> import camvla_suite
@@ -50,7 +52,8 @@ class RobosuiteAdapter(gym.Env):
     Args:
         rs_env: a robosuite env created with ``use_camera_obs=False``, ``ignore_done=True`` and an
             offscreen renderer (what :func:`camvla_suite.make_env` does).
-        cameras: camera names; the first is the observing camera (``obs["image"]``).
+        cameras: camera names; the first is the observing camera (``obs["image"]``). Empty for
+            an env without images (then ``info`` has no hand-eye either).
         image_size: ``(height, width)`` of observation images.
         render_size: ``(height, width)`` of ``render()`` frames.
         terminate_on_success: set ``terminated`` when the task succeeds.
@@ -89,7 +92,7 @@ class RobosuiteAdapter(gym.Env):
         for name in self.cameras:
             if name not in known:
                 raise ValueError(f"unknown camera {name!r}; this model has {sorted(known)}")
-        self.camera = self.cameras[0]
+        self.camera = self.cameras[0] if self.cameras else None
         self.image_size = tuple(int(s) for s in image_size)
         self.render_size = tuple(int(s) for s in (render_size or image_size))
         self.terminate_on_success = bool(terminate_on_success)
@@ -105,14 +108,15 @@ class RobosuiteAdapter(gym.Env):
         n_grip = len(self._gripper_qpos())
         #: Named slices of ``obs["proprio"]``.
         self.proprio_slices = {"eef_pos": slice(0, 3), "eef_axis_angle": slice(3, 6), "gripper": slice(6, 6 + n_grip)}
-        spaces = {IMAGE_KEY: _image_space(self.image_size)}
+        spaces = {IMAGE_KEY: _image_space(self.image_size)} if self.cameras else {}
         spaces.update({f"{IMAGE_KEY}_{name}": _image_space(self.image_size) for name in self.cameras[1:]})
         spaces[PROPRIO_KEY] = gym.spaces.Box(-np.inf, np.inf, (6 + n_grip,), np.float32)
         if self.object_obs:
             spaces[OBJECT_KEY] = gym.spaces.Box(-np.inf, np.inf, self._object_state().shape, np.float32)
         self.observation_space = gym.spaces.Dict(spaces)
-        low, high = rs_env.action_spec
-        self.action_space = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+        #: False for a tool without gripper dof (Wipe): the action's last entry is then ignored.
+        self.has_gripper_action = rs_env.action_dim == 7
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (7,), np.float32)
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -132,7 +136,7 @@ class RobosuiteAdapter(gym.Env):
             raise ValueError(f"action must have shape {self.action_space.shape}, got {action.shape}")
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action must be finite, got {action}")
-        _, reward, _, _ = self.rs_env.step(action)
+        _, reward, _, _ = self.rs_env.step(action if self.has_gripper_action else action[:6])
         self._step_count += 1
         success = bool(self.rs_env._check_success())
         terminated = self.terminate_on_success and success
@@ -141,6 +145,8 @@ class RobosuiteAdapter(gym.Env):
 
     def render(self) -> np.ndarray:
         """RGB frame (H, W, 3) uint8, top-down, of the observing camera at ``render_size``."""
+        if self.camera is None:
+            raise RuntimeError("this env was made without a camera (camera=None): nothing to render")
         if self.render_size == self.image_size and self.camera in self._last_images:
             return self._last_images[self.camera].copy()
         return self.render_camera(self.camera, self.render_size)
@@ -233,6 +239,11 @@ class RobosuiteAdapter(gym.Env):
         With ``segmentation=True`` returns int32 (H, W, 2): MuJoCo (object type, object id) per pixel.
         """
         height, width = size or self.image_size
+        context = self.sim._render_context_offscreen
+        if context is not None:
+            # robosuite does not make its GL context current before rendering: with several envs
+            # in one process, the last-created context would draw this scene with its own state.
+            context.gl_ctx.make_current()
         image = self.sim.render(width=width, height=height, camera_name=camera, segmentation=segmentation)
         return np.ascontiguousarray(image[::-1])  # MuJoCo's framebuffer is bottom-up
 
@@ -267,12 +278,11 @@ class RobosuiteAdapter(gym.Env):
         return np.asarray(rs_obs.get("object-state", np.zeros(0)), dtype=np.float64)
 
     def _info(self, success: bool) -> dict[str, Any]:
-        return {
-            "success": success,
-            "is_success": success,
-            "T_base_cam": self.T_base_cam(),
-            "intrinsics": self.intrinsics(),
-        }
+        info = {"success": success, "is_success": success}
+        if self.camera is not None:
+            info["T_base_cam"] = self.T_base_cam()
+            info["intrinsics"] = self.intrinsics()
+        return info
 
     def _read_camera_model(self, name: str) -> tuple[np.ndarray, np.ndarray, float]:
         model = self.sim.model
@@ -285,7 +295,9 @@ class RobosuiteAdapter(gym.Env):
         cam_id = model.camera_name2id(name)
         if model.cam_bodyid[cam_id] != 0 or model.cam_mode[cam_id] != 0:
             body = model.body_id2name(model.cam_bodyid[cam_id])
-            raise ValueError(f"camera {name!r} is attached to body {body!r} or tracks one; only fixed world cameras move")
+            raise ValueError(
+                f"camera {name!r} is attached to body {body!r} or tracks one; only fixed world cameras move"
+            )
         model.cam_pos[cam_id] = pos
         model.cam_quat[cam_id] = geometry.matrix_to_quat_wxyz(R_mj)
         if fovy is not None:
@@ -328,8 +340,10 @@ def _check_supported(rs_env) -> None:
         )
     if controller.input_ref_frame != "base":
         raise ValueError(f"{robot.name}'s OSC has input_ref_frame={controller.input_ref_frame!r}; 'base' is required")
-    if rs_env.action_dim != 7:
+    low, high = rs_env.action_spec
+    if rs_env.action_dim not in (6, 7) or not (np.all(low == -1.0) and np.all(high == 1.0)):
         raise ValueError(
-            f"{name}/{robot.name} has a {rs_env.action_dim}-D action; expected 7 (OSC_POSE + one gripper dof). "
-            "Mobile bases, torsos and multi-dof grippers are not supported"
+            f"{name}/{robot.name} has a {rs_env.action_dim}-D action in [{low.min()}, {high.max()}]; expected "
+            "OSC_POSE (6) plus at most one gripper dof, in [-1, 1]. Mobile bases, torsos and multi-dof grippers "
+            "are not supported"
         )
