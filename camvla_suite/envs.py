@@ -61,8 +61,8 @@ def make_env(
             images at all (privileged-state rollouts, e.g. collecting demonstrations whose images
             are rendered later from the saved states).
         image_size: image side in pixels, or ``(height, width)``.
-        render_quality: ``"fast"`` (decimated visual meshes, no floor reflection; physics is
-            untouched) or ``"full"`` (stock robosuite visuals).
+        render_quality: ``"fast"`` (decimated visual meshes, no floor reflection, no
+            multisampling; physics is untouched) or ``"full"`` (stock robosuite visuals).
         hard_reset: rebuild the simulation on every reset, as stock robosuite does (~1.8 s per reset
             here instead of ~70 ms). Off by default; note that Lift re-samples its cube size only on a
             hard reset.
@@ -162,7 +162,9 @@ def _task_class(base_cls: type, fast_render: bool) -> type:
         if fast_render:
             from camvla_suite.rendering import apply_fast_rendering
 
-            self._camvla_render_report = apply_fast_rendering(self.model)
+            # No MSAA: it is half the cost of a small frame on a software rasteriser (~6.5 -> ~3 ms
+            # at 84x84 here); edges alias a little, masks are unchanged (tests/test_rendering.py).
+            self._camvla_render_report = apply_fast_rendering(self.model, multisample=False)
 
     suffix = "Fast" if fast_render else "Full"
     return type(f"{base_cls.__name__}_Camvla{suffix}", (base_cls,), {"__init__": __init__, "_load_model": _load_model})
