@@ -28,6 +28,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+from camvla_suite.logs import setup_logging  # noqa: E402
+
 log = logging.getLogger("env_throughput")
 
 
@@ -109,7 +111,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--mem-resets", type=int, default=1000)
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    setup_logging()
 
     ours_env, ours_step, ours_reset = make_ours(args)
     stock_env, stock_step, stock_reset = make_stock(args)

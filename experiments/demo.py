@@ -25,6 +25,7 @@ from tqdm import tqdm  # noqa: E402
 
 import camvla_suite  # noqa: E402
 from camvla_suite import geometry  # noqa: E402
+from camvla_suite.logs import setup_logging  # noqa: E402
 from wrappers import CameraCentricAction, RandomizeCameraExtrinsics  # noqa: E402
 
 log = logging.getLogger("demo")
@@ -52,7 +53,7 @@ def main(argv=None) -> Path:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"))
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+    setup_logging()
 
     env = camvla_suite.make_env(args.task, robot=args.robot, image_size=args.size, render_size=args.video_size)
     env = RandomizeCameraExtrinsics(

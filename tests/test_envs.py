@@ -261,12 +261,29 @@ def test_camera_move_survives_hard_reset_and_handles_stay_valid():
     env = camvla_suite.make_env("Lift", image_size=32, hard_reset=True, horizon=10)
     randomised = RandomizeCameraExtrinsics(env, views=View(azimuth_deg=45.0))
     sim_handle = env.unwrapped.sim
+    rs_sim_before = env.unwrapped.rs_env.sim
     _, info_a = randomised.reset(seed=0)
+    randomised.step(np.full(7, 0.5))
     _, info_b = randomised.reset(seed=0)
-    assert env.unwrapped.sim is not sim_handle  # robosuite rebuilt the simulation...
-    np.testing.assert_allclose(info_a["T_world_cam"], info_b["T_world_cam"], atol=1e-9)  # ...the move survived
+    rs_sim = env.unwrapped.rs_env.sim
+    assert rs_sim is not rs_sim_before  # robosuite rebuilt the simulation...
+    assert sim_handle.model is rs_sim.model and sim_handle.data is rs_sim.data  # ...the cached handle follows
+    np.testing.assert_array_equal(sim_handle.data.qpos, rs_sim.data.qpos)
+    np.testing.assert_allclose(info_a["T_world_cam"], info_b["T_world_cam"], atol=1e-9)  # the move survived
     expected, _ = randomised.orbit.camera_pose(View(azimuth_deg=45.0))
     np.testing.assert_allclose(info_b["T_world_cam"], expected, atol=1e-6)
+    cam_id = rs_sim.model.camera_name2id("agentview")
+    np.testing.assert_allclose(rs_sim.data.cam_xpos[cam_id], expected[:3, 3], atol=1e-9)  # in the new model
+    env.close()
+
+
+def test_object_state_is_optional_and_hand_eye_never_observed():
+    env = camvla_suite.make_env("Lift", image_size=32, object_obs=True)
+    obs, info = env.reset(seed=0)
+    rs = env.unwrapped.rs_env
+    assert obs["object"].dtype == np.float32 and obs in env.observation_space
+    np.testing.assert_allclose(obs["object"][:3], env.unwrapped.sim.data.body_xpos[rs.cube_body_id], atol=1e-6)
+    assert "T_base_cam" in info and not any("T_" in key or "cam" in key for key in obs)
     env.close()
 
 

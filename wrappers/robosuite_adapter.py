@@ -87,6 +87,7 @@ class RobosuiteAdapter(gym.Env):
         if not rs_env.has_offscreen_renderer:
             raise ValueError("create the robosuite env with has_offscreen_renderer=True")
         self.rs_env = rs_env
+        self._live_sim = LiveSim(rs_env)
         self.cameras = list(cameras)
         known = set(rs_env.sim.model.camera_names)
         for name in self.cameras:
@@ -160,9 +161,14 @@ class RobosuiteAdapter(gym.Env):
         return self.rs_env.robots[0]
 
     @property
-    def sim(self):
-        """The current robosuite ``MjSim`` (a hard reset replaces it: do not cache ``sim.data``)."""
-        return self.rs_env.sim
+    def sim(self) -> LiveSim:
+        """A handle on the simulation that stays valid across hard resets.
+
+        robosuite's hard reset builds a new ``MjSim``; this handle forwards every attribute to the
+        current one, so ``sim = env.unwrapped.sim`` can be cached. (Objects fetched from it, such
+        as ``sim.data``, belong to the simulation of that moment.)
+        """
+        return self._live_sim
 
     def T_world_base(self) -> np.ndarray:
         """Pose of the controller's base frame in the world, (4, 4).
@@ -308,6 +314,21 @@ class RobosuiteAdapter(gym.Env):
         for name, (pos, R_mj, fovy) in self._camera_overrides.items():
             if only is None or name == only:
                 self._write_camera_model(name, pos, R_mj, fovy)
+
+
+class LiveSim:
+    """Forwards attribute access to ``rs_env.sim`` of the moment (see :attr:`RobosuiteAdapter.sim`)."""
+
+    __slots__ = ("_rs_env",)
+
+    def __init__(self, rs_env):
+        self._rs_env = rs_env
+
+    def __getattr__(self, name: str):
+        return getattr(self._rs_env.sim, name)
+
+    def __repr__(self) -> str:
+        return f"LiveSim({self._rs_env.sim!r})"
 
 
 def _image_space(size: tuple[int, int]) -> gym.spaces.Box:

@@ -1,0 +1,17 @@
+"""Logging set-up shared by the entry points."""
+
+from __future__ import annotations
+
+import logging
+
+
+def setup_logging(level: int = logging.INFO) -> None:
+    """Log ``name: message`` to stderr; keep robosuite's own (already printed) records out of it.
+
+    robosuite's logger has a console handler of its own, so propagating its records to the root
+    logger would print each one twice; its INFO chatter (controller config paths) is dropped.
+    """
+    logging.basicConfig(level=level, format="%(name)s: %(message)s")
+    robosuite_logger = logging.getLogger("robosuite_logs")
+    robosuite_logger.propagate = False
+    robosuite_logger.setLevel(logging.WARNING)
