@@ -1,0 +1,211 @@
+"""Training samples from demos and their rendered views (a torch ``Dataset``).
+
+One sample is one (view, demo, step):
+
+=================  ==================  =======================================================
+key                shape, dtype        meaning
+=================  ==================  =======================================================
+image              (3, H, W) uint8     the view's image at step t (CHW; augmentation is the policy's)
+proprio            (P,) float32        eef position, axis-angle, gripper: base or camera frame
+action             (H, 7) float32      actions t .. t+H-1: base frame, or camera frame ``R_k^T a_k``
+action_is_pad      (H,) bool           True past the episode end (the last action is repeated there)
+tau, omega         (3,) float32        hand-eye label: translation and axis-angle of ``T_base_cam``
+T_base_cam         (4, 4) float32      the full hand-eye at step t
+instruction        str                 the task's language instruction
+view_id            int                 index of the view file in :attr:`DemoDataset.view_files`
+azimuth_deg        float               the view's azimuth
+=================  ==================  =======================================================
+
+Camera-frame labels are computed here, never stored: ``a_c = [R^T dp, R^T dr, g]`` with the
+rotation of the step the action is executed at (what :class:`wrappers.CameraCentricAction` uses).
+Splits are by demo (the file's ``mask/train`` / ``mask/valid``). ``in_memory=True`` loads every
+image up front (small datasets); ``in_memory=False`` reads images lazily per sample, opening files
+once per worker process, so memory stays flat for large ones. Low-dimensional arrays are always
+in memory.
+
+Example:
+    >>> from camvla_suite.data.dataset import DemoDataset
+    >>> ds = DemoDataset("data/Lift_Panda.hdf5", chunk=10, action_frame="camera")  # doctest: +SKIP
+    >>> ds[0]["action"].shape  # doctest: +SKIP
+    torch.Size([10, 7])
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from camvla_suite import geometry
+from camvla_suite.data.demos import demo_names, open_demos
+from camvla_suite.data.render import VIEWS_FORMAT, demos_fingerprint, views_dir
+
+FRAMES = ("base", "camera")
+SPLITS = ("train", "valid", "all")
+
+
+def camera_frame_proprio(proprio_base: np.ndarray, T_base_cam: np.ndarray) -> np.ndarray:
+    """(N, 6+n) base-frame proprio -> camera frame, with per-row hand-eyes (N, 4, 4)."""
+    R = T_base_cam[:, :3, :3]
+    R_T = np.swapaxes(R, -1, -2)
+    p_cam = np.einsum("nij,nj->ni", R_T, proprio_base[:, :3] - T_base_cam[:, :3, 3])
+    R_cam_eef = R_T @ geometry.axis_angle_to_matrix(proprio_base[:, 3:6])
+    return np.concatenate([p_cam, geometry.matrix_to_axis_angle(R_cam_eef), proprio_base[:, 6:]], axis=1)
+
+
+class DemoDataset(Dataset):
+    """Samples of a demo file and its rendered views (see the module docstring).
+
+    Args:
+        demo_path: demo file (:mod:`camvla_suite.data.demos`).
+        views: view files to use: None for every file in ``<demos>.views/`` rendered for these
+            demos (drift files included only with ``drift=True``), or a list of paths.
+        chunk: action chunk length H.
+        action_frame: ``"base"`` or ``"camera"``.
+        state_frame: ``"base"`` or ``"camera"`` (the calibrated-state variants).
+        split: ``"train"``, ``"valid"`` or ``"all"`` (by demo).
+        in_memory: load all images now (True) or read them per sample (False).
+        azimuths: keep only views with these azimuths (degrees, to 1e-6).
+        drift: with ``views=None``, use the drifting-camera files instead of the fixed ones.
+
+    Raises:
+        FileNotFoundError / DemoFileError: missing or foreign files. ValueError: bad options, no views,
+        a views file rendered for other demos, or views of different image sizes.
+    """
+
+    def __init__(
+        self,
+        demo_path: str | os.PathLike,
+        views: Sequence[str | os.PathLike] | None = None,
+        *,
+        chunk: int = 10,
+        action_frame: str = "base",
+        state_frame: str = "base",
+        split: str = "train",
+        in_memory: bool = True,
+        azimuths: Sequence[float] | None = None,
+        drift: bool = False,
+    ):
+        if action_frame not in FRAMES:
+            raise ValueError(f"action_frame must be one of {FRAMES}, got {action_frame!r}")
+        if state_frame not in FRAMES:
+            raise ValueError(f"state_frame must be one of {FRAMES}, got {state_frame!r}")
+        if split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+        if int(chunk) < 1:
+            raise ValueError(f"chunk must be >= 1, got {chunk}")
+        self.demo_path = Path(demo_path)
+        self.chunk = int(chunk)
+        self.action_frame, self.state_frame, self.split = action_frame, state_frame, split
+        self.in_memory = bool(in_memory)
+        with open_demos(self.demo_path) as f:
+            self.instruction = str(f["data"].attrs["instruction"])
+            self.task = json.loads(f["data"].attrs["env_args"])["env_name"]
+            fingerprint = demos_fingerprint(f)
+            names = sorted(demo_names(f), key=lambda n: int(n.split("_")[1]))
+            if split != "all":
+                chosen = {n.decode() for n in f["mask"][split][()]}
+                names = [n for n in names if n in chosen]
+            if not names:
+                raise ValueError(f"{self.demo_path} has no demos in split {split!r}")
+            self.demos = names
+            self._actions = {n: f["data"][n]["actions"][()].astype(np.float64) for n in names}
+            self._proprio = {n: f["data"][n]["obs"]["proprio"][()].astype(np.float64) for n in names}
+        self.view_files = self._find_views(views, fingerprint, azimuths, drift)
+        self.views: list[dict[str, Any]] = []
+        self._T_base_cam: list[dict[str, np.ndarray]] = []
+        self._images: list[dict[str, np.ndarray]] | None = [] if self.in_memory else None
+        sizes = set()
+        for path in self.view_files:
+            with h5py.File(path, "r") as vf:
+                self.views.append(json.loads(vf.attrs["view"]))
+                sizes.add(tuple(int(s) for s in vf.attrs["image_size"]))
+                self._T_base_cam.append({n: vf[n]["T_base_cam"][()] for n in names})
+                if self._images is not None:
+                    self._images.append({n: vf[n]["images"][()] for n in names})
+        if len(sizes) > 1:
+            raise ValueError(f"view files have different image sizes {sorted(sizes)}; pass views of one size")
+        self.image_size = sizes.pop()
+        self._index = [
+            (v, n, t) for v in range(len(self.view_files)) for n in names for t in range(len(self._actions[n]))
+        ]
+        self._handles: dict[int, dict[int, h5py.File]] = {}
+
+    def _find_views(self, views, fingerprint: str, azimuths, drift: bool) -> list[Path]:
+        if views is None:
+            folder = views_dir(self.demo_path)
+            candidates = sorted(folder.glob("*.hdf5")) if folder.is_dir() else []
+            candidates = [p for p in candidates if p.name.startswith("drift") == drift]
+        else:
+            candidates = [Path(p) for p in views]
+        chosen = []  # (azimuth, path): view ids follow the azimuth
+        for path in candidates:
+            with h5py.File(path, "r") as vf:
+                if vf.attrs.get("camvla_format") != VIEWS_FORMAT:
+                    raise ValueError(f"{path} is not a camvla views file")
+                if vf.attrs.get("demos_fingerprint") != fingerprint:
+                    raise ValueError(f"{path} was rendered for other demos than {self.demo_path}; re-render it")
+                azimuth = json.loads(vf.attrs["view"])["azimuth_deg"]
+            if azimuths is None or any(abs(azimuth - a) < 1e-6 for a in azimuths):
+                chosen.append((azimuth, path))
+        if not chosen:
+            raise ValueError(
+                f"no rendered views for {self.demo_path} (looked in {views_dir(self.demo_path)}); "
+                "run experiments/render_views.py first"
+            )
+        return [path for _, path in sorted(chosen)]
+
+    def __len__(self) -> int:
+        return len(self._index)
+
+    def _image(self, v: int, name: str, t: int) -> np.ndarray:
+        if self._images is not None:
+            return self._images[v][name][t]
+        handles = self._handles.setdefault(os.getpid(), {})  # h5py handles must not cross a fork
+        if v not in handles:
+            handles[v] = h5py.File(self.view_files[v], "r")
+        return handles[v][name]["images"][t]
+
+    def sample(self, index: int) -> dict[str, Any]:
+        """The sample as numpy arrays (``__getitem__`` converts to torch)."""
+        v, name, t = self._index[index]
+        actions = self._actions[name]
+        T_all = self._T_base_cam[v][name]
+        steps = np.arange(t, t + self.chunk)
+        is_pad = steps >= len(actions)
+        steps = np.minimum(steps, len(actions) - 1)
+        action = actions[steps]
+        if self.action_frame == "camera":
+            action = geometry.base_to_camera_action(T_all[steps, :3, :3], action)
+        proprio = self._proprio[name][t : t + 1]
+        if self.state_frame == "camera":
+            proprio = camera_frame_proprio(proprio, T_all[t : t + 1])
+        T_base_cam = T_all[t]
+        return {
+            "image": np.ascontiguousarray(self._image(v, name, t).transpose(2, 0, 1)),
+            "proprio": proprio[0].astype(np.float32),
+            "action": action.astype(np.float32),
+            "action_is_pad": is_pad,
+            "tau": T_base_cam[:3, 3].astype(np.float32),
+            "omega": geometry.matrix_to_axis_angle(T_base_cam[:3, :3]).astype(np.float32),
+            "T_base_cam": T_base_cam.astype(np.float32),
+            "instruction": self.instruction,
+            "view_id": v,
+            "azimuth_deg": float(self.views[v]["azimuth_deg"]),
+        }
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        sample = self.sample(index)
+        return {k: torch.from_numpy(x) if isinstance(x, np.ndarray) else x for k, x in sample.items()}
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_handles"] = {}  # open files stay with the process that opened them
+        return state

@@ -1,0 +1,206 @@
+"""Render any set of views of saved demos by replaying their states: one physics run, many cameras.
+
+For each view, every demo's saved states are restored (``set_state`` + ``forward``) and the moved
+camera renders them. The live env renders its observation from exactly that state (the adapter
+calls ``forward`` before rendering), so a replayed image equals, pixel for pixel, the image the
+live env showed at that step from the same camera (``tests/test_data.py`` checks it).
+
+Each view goes to its own file beside the demo file, so a dataset gains views later without
+touching what exists (and without re-running physics); each file is written atomically::
+
+    <demos>.views/<view key>.hdf5    attrs: camvla_format, view (JSON), image_size, demos_fingerprint
+      intrinsics (3, 3)
+      demo_<i>/images (T, H, W, 3) uint8 (chunked per frame, gzip)   T_base_cam (T, 4, 4)
+
+A drifting (hand-held) camera is rendered the same way from a per-step pose track; its key starts
+with ``drift``.
+
+Example:
+    >>> from camvla_suite.data.render import render_views
+    >>> render_views("data/Lift_Panda.hdf5", "train15")  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from camvla_suite import geometry
+from camvla_suite.data.demos import atomic_hdf5, demo_names, open_demos, read_spec
+from camvla_suite.views import DriftingCamera, View, ViewGrid
+
+log = logging.getLogger(__name__)
+
+VIEWS_FORMAT = "camvla_views/1"
+
+
+def views_dir(demo_path: str | os.PathLike) -> Path:
+    demo_path = Path(demo_path)
+    return demo_path.with_name(demo_path.stem + ".views")
+
+
+def view_key(
+    view: View,
+    image_size: tuple[int, int],
+    drift: DriftingCamera | None = None,
+    drift_seed: int = 0,
+    render_quality: str = "fast",
+) -> str:
+    """File-name key of a resolved view (all fields set) at an image size and render quality."""
+    key = (
+        f"az{view.azimuth_deg:+07.2f}_el{view.elevation_deg:05.2f}_r{view.radius:.3f}"
+        f"_roll{view.roll_deg:+06.2f}_fov{view.fovy_deg:05.2f}"
+    )
+    if any(view.look_at_offset):
+        key += "_at" + "_".join(f"{x:+.3f}" for x in view.look_at_offset)
+    key += f"_{image_size[0]}x{image_size[1]}"
+    if render_quality != "fast":
+        key += f"_{render_quality}"
+    if drift is not None:
+        digest = hashlib.sha1(json.dumps(asdict(drift), sort_keys=True).encode()).hexdigest()[:8]
+        key = f"drift{digest}s{drift_seed}_{key}"
+    return key
+
+
+def demos_fingerprint(f: h5py.File) -> str:
+    """Names and lengths of the demos: a views file is only valid for the demo file it came from."""
+    items = [(n, int(f["data"][n].attrs["num_samples"])) for n in sorted(demo_names(f))]
+    return hashlib.sha1(json.dumps(items).encode()).hexdigest()
+
+
+def restore(adapter, state: np.ndarray, body_pos: np.ndarray | None = None, body_quat: np.ndarray | None = None):
+    """Put the simulator in a saved state (and the per-episode model edits), then forward."""
+    sim = adapter.sim
+    if body_pos is not None:
+        sim.model.body_pos[:] = body_pos
+        sim.model.body_quat[:] = body_quat
+    sim.set_state_from_flattened(state)
+    sim.forward()
+
+
+def render_demo(adapter, demo: h5py.Group, camera_poses: Sequence[tuple[np.ndarray, float]]):
+    """Images (T, H, W, 3) uint8 and T_base_cam (T, 4, 4) of one demo, one camera pose per step."""
+    states = demo["states"][()]
+    body_pos = demo["model_body_pos"][()] if "model_body_pos" in demo else None
+    body_quat = demo["model_body_quat"][()] if "model_body_quat" in demo else None
+    images = np.empty((len(states), *adapter.image_size, 3), dtype=np.uint8)
+    T_base_cam = np.empty((len(states), 4, 4))
+    for t, state in enumerate(states):
+        T_world_cam, fovy = camera_poses[min(t, len(camera_poses) - 1)]
+        adapter.set_camera_pose(T_world_cam, fovy_deg=fovy)
+        restore(adapter, state, body_pos if t == 0 else None, body_quat if t == 0 else None)
+        images[t] = adapter.render_camera(adapter.camera)
+        T_base_cam[t] = adapter.T_base_cam()
+    return images, T_base_cam
+
+
+def render_views(
+    demo_path: str | os.PathLike,
+    views: str | ViewGrid | Sequence[View] | View,
+    *,
+    image_size: int = 84,
+    pivot: str | Sequence[float] = "workspace",
+    drift: DriftingCamera | None = None,
+    drift_seed: int = 0,
+    render_quality: str = "fast",
+    overwrite: bool = False,
+    progress: bool = True,
+) -> list[Path]:
+    """Render views of every demo in a demo file; returns the view files (existing ones are kept).
+
+    Args:
+        demo_path: a demo file from :func:`camvla_suite.data.demos.collect_demos`.
+        views: a grid name (``"train15"``, ``"test"``, ...), a grid, views, or one view.
+        image_size: square image side in pixels.
+        pivot: orbit pivot (see :func:`camvla_suite.envs.make_orbit`).
+        drift: render a drifting camera around each view instead of a fixed one.
+        drift_seed: seed of the drift tracks (demo ``i`` uses ``[drift_seed, i]``).
+        render_quality: ``"fast"`` or ``"full"``.
+        overwrite: re-render views whose file exists.
+        progress: show a progress bar.
+
+    Raises:
+        DemoFileError: not a demo file. ValueError: a bad view spec.
+    """
+    from tqdm import tqdm
+
+    from camvla_suite.envs import make_orbit
+
+    if isinstance(views, str):
+        views = ViewGrid.named(views)
+    elif isinstance(views, View):
+        views = [views]
+    out_dir = views_dir(demo_path)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    size = (int(image_size), int(image_size))
+    written: list[Path] = []
+    with open_demos(demo_path) as f:
+        spec = read_spec(f)
+        fingerprint = demos_fingerprint(f)
+        names = sorted(demo_names(f), key=lambda n: int(n.split("_")[1]))
+        env = spec.make(camera="agentview", image_size=size[0], render_quality=render_quality)
+        try:
+            # robosuite applies its visual settings (e.g. hides the gripper's sites) on reset, not
+            # on construction: reset once so replayed frames look exactly like live ones.
+            env.reset(seed=0)
+            adapter = env.unwrapped
+            orbit = make_orbit(env, pivot=pivot)
+            todo = []
+            for view in views:
+                resolved = orbit.resolve(view)
+                path = out_dir / f"{view_key(resolved, size, drift, drift_seed, render_quality)}.hdf5"
+                written.append(path)
+                if path.exists() and not overwrite:
+                    _check_views_file(path, fingerprint)
+                    continue
+                todo.append((resolved, path))
+            total = sum(int(f["data"][n].attrs["num_samples"]) for n in names) * len(todo)
+            bar = tqdm(total=total, desc=f"render {Path(demo_path).name}", unit="img", disable=not progress)
+            for resolved, path in todo:
+                with atomic_hdf5(path, copy_existing=False) as out:
+                    out.attrs["camvla_format"] = VIEWS_FORMAT
+                    out.attrs["view"] = json.dumps(resolved.to_dict())
+                    out.attrs["drift"] = json.dumps(asdict(drift)) if drift is not None else ""
+                    out.attrs["image_size"] = size
+                    out.attrs["render_quality"] = render_quality
+                    out.attrs["demos_fingerprint"] = fingerprint
+                    out.attrs["pivot"] = json.dumps(pivot if isinstance(pivot, str) else list(map(float, pivot)))
+                    # drift moves the camera, never its field of view: one K per file
+                    K = geometry.intrinsics_from_fovy(resolved.fovy_deg, size[1], size[0])
+                    out.create_dataset("intrinsics", data=K)
+                    for i, name in enumerate(names):
+                        demo = f["data"][name]
+                        n = int(demo.attrs["num_samples"])
+                        if drift is None:
+                            poses = [orbit.camera_pose(resolved)]
+                        else:
+                            track = drift.track(np.random.default_rng([drift_seed, i]), resolved, orbit)
+                            poses = [orbit.camera_pose(track.view_at(t)) for t in range(n)]
+                        images, T_base_cam = render_demo(adapter, demo, poses)
+                        group = out.create_group(name)
+                        group.create_dataset(
+                            "images", data=images, chunks=(1, *images.shape[1:]), compression="gzip", compression_opts=4
+                        )
+                        group.create_dataset("T_base_cam", data=T_base_cam)
+                        bar.update(n)
+            bar.close()
+        finally:
+            env.close()
+    log.info("%d view files for %s in %s (%d rendered now)", len(written), demo_path, out_dir, len(todo))
+    return written
+
+
+def _check_views_file(path: Path, fingerprint: str) -> None:
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("camvla_format") != VIEWS_FORMAT:
+            raise ValueError(f"{path} is not a camvla views file")
+        if f.attrs.get("demos_fingerprint") != fingerprint:
+            raise ValueError(f"{path} was rendered for other demos (the demo file changed); pass overwrite=True")
