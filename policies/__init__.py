@@ -2,4 +2,16 @@
 
 The policies arrive with the behaviour-cloning issue; the environments they act in are in
 :mod:`camvla_suite` and :mod:`wrappers`.
+
+- :class:`PolicyConfig`: every option, validated; presets ``baseline``, ``camvla``,
+  ``camvla_dagger``, ``camvla_star``, ``camvla_ddagger`` (DESIGN.md's variants table).
+- :class:`CamVLALite`: the network; ``forward(batch) -> (loss, metrics)``, ``reset``,
+  ``select_action(obs)``, ``predict_hand_eye(obs)`` (for :class:`wrappers.PredictedHandEye`),
+  ``save``/``load``, ``set_normalization``.
+- :func:`compute_normalization`: action/proprio mean and std from arrays.
 """
+
+from policies.camvla_lite import CamVLALite, compute_normalization
+from policies.config import PRESETS, PolicyConfig
+
+__all__ = ["PRESETS", "CamVLALite", "PolicyConfig", "compute_normalization"]

@@ -1,0 +1,642 @@
+"""CamVLA-lite: a small image + language + proprio policy with CamVLA's geometric head.
+
+Architecture (paper section 3, supplement "Implementation details", scaled down)::
+
+    image (B, 3, H, W) uint8 -> resize to S, /255, [random shift in training] -> image encoder
+        -> feature map (B, C, h, w) --spatial softmax / mean--> (B, F) --+
+    instruction -> language embedding (B, L) ----------------------------+-> trunk MLP -> fused (B, D)
+    proprio (B, P), normalised ------------------------------------------+
+    fused -> action head -> chunk (B, H, 7), normalised           ("mse" or pi0-style "flow")
+    mean_pool(feature map) (or fused) -> geometric head -> tau (B, 3), omega (B, 3)
+
+The geometric head is the paper's: a 3-layer MLP, GELU, hidden 1024, on mean-pooled image-encoder
+features (options: the fused trunk features, a stop-gradient, rotation only). The loss is
+``L = L_act + lambda * L_ext`` with ``L_act`` the masked MSE over non-pad steps of the normalised
+chunk (or the flow-matching loss) and ``L_ext = mean_b(|tau - tau*|^2 + |omega - omega*|^2)``
+(rotation only: the omega term). ``geo_rot_loss="chordal"`` replaces the omega term by
+``|exp(omega) - R*|_F^2``: axis-angle labels jump where the camera's rotation angle passes pi (the
+regressed target flips to ``-omega``), and this project's orbit reaches 180 deg at one end of the
+-90..90 azimuth range; the chordal loss is continuous there.
+
+Frames. Actions come out in ``config.action_frame``: for the CamVLA variants the camera frame of
+the observing camera, composed into the base frame by :class:`wrappers.CameraCentricAction` with a
+hand-eye source. ``obs["proprio"]`` must already be in ``config.state_frame`` (the star variants
+use :class:`wrappers.CameraFrameProprio`). The policy never converts frames itself.
+
+Hand-eye and action chunks. The network runs once every ``k = n_action_steps`` steps; in between
+:meth:`CamVLALite.select_action` returns queued actions of the last chunk. :meth:`predict_hand_eye`
+returns the rotation predicted *in the pass that produced the current chunk* when ``obs`` is that
+pass's observation (compared by content, so copies match), and, with
+``hand_eye_refresh="chunk"`` (default), also for the later observations of the chunk: the camera
+is static within an episode, so that rotation is the best estimate and no second pass is needed.
+Caveat, drifting (hand-held) cameras: the dataset labels step ``t + j`` with the camera rotation
+at ``t + j``, so the chunk's later actions are meant for a camera that has moved since the pass;
+``hand_eye_refresh="step"`` then reruns the network on every new observation for its rotation
+(``k`` times the compute), which tracks the drift, though the actions themselves still came from
+the older image.
+
+Example:
+    >>> import numpy as np, torch
+    >>> from policies import CamVLALite, PolicyConfig
+    >>> cfg = PolicyConfig.camvla(language="learned", instructions=("lift the cube",), image_size=32,
+    ...                           encoder_channels=(8, 8), hidden=(32,), geo_hidden=32, crop=0)
+    >>> policy = CamVLALite(cfg)
+    >>> policy.reset(instruction="lift the cube")
+    >>> obs = {"image": np.zeros((48, 48, 3), np.uint8), "proprio": np.zeros(8, np.float32)}
+    >>> policy.select_action(obs).shape, policy.predict_hand_eye(obs).shape
+    ((7,), (3, 3))
+
+    Wiring the predicted hand-eye into the env (one forward pass per chunk)::
+
+        env = CameraCentricAction(env, hand_eye=PredictedHandEye(policy.predict_hand_eye))
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from numpy.typing import ArrayLike
+from torch import nn
+
+from camvla_suite.geometry import axis_angle_to_matrix_torch, rotation_angle_torch
+from policies.config import PolicyConfig
+from policies.encoders import (
+    InstructionEmbedding,
+    MeanPool,
+    SpatialSoftmax,
+    TextEncoder,
+    build_image_encoder,
+    mlp,
+    random_shift,
+)
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CamVLALite",
+    "FlowActionHead",
+    "GeometricHead",
+    "MSEActionHead",
+    "compute_normalization",
+]
+
+ACTION_DIM = 7
+#: Stored in every checkpoint; :meth:`CamVLALite.load` refuses other files.
+CHECKPOINT_FORMAT = "camvla_lite/1"
+#: Floor of the normalisation std: a constant action dimension (e.g. no rotation in a demo set)
+#: would otherwise turn numerical noise into huge normalised targets.
+MIN_STD = 1e-2
+
+
+# --------------------------------------------------------------------------------------------------
+# Heads
+# --------------------------------------------------------------------------------------------------
+
+
+def masked_mse(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Mean squared error over the valid steps.
+
+    Args:
+        pred: (B, H, 7) predictions.
+        target: (B, H, 7) targets.
+        valid: (B, H) bool, False on padded steps.
+
+    Returns:
+        scalar: sum of squared errors over valid steps / (valid steps * 7).
+    """
+    weight = valid.to(pred.dtype)[..., None]
+    return ((pred - target) ** 2 * weight).sum() / (weight.sum() * pred.shape[-1]).clamp(min=1.0)
+
+
+class MSEActionHead(nn.Module):
+    """Regresses the normalised chunk (B, H, 7) from the fused features.
+
+    Args:
+        cond_dim: width of the fused features.
+        chunk: chunk length H.
+        hidden: hidden widths of the MLP.
+    """
+
+    def __init__(self, cond_dim: int, chunk: int, hidden: Sequence[int]):
+        super().__init__()
+        self.chunk = chunk
+        self.net = mlp(cond_dim, hidden, chunk * ACTION_DIM)
+
+    def sample(self, cond: torch.Tensor) -> torch.Tensor:
+        """(B, D) -> (B, H, 7) normalised actions."""
+        return self.net(cond).view(-1, self.chunk, ACTION_DIM)
+
+    def loss(self, cond: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """Masked MSE of :meth:`sample` against the (B, H, 7) normalised target."""
+        return masked_mse(self.sample(cond), target, valid)
+
+
+class FlowActionHead(nn.Module):
+    """pi0-style flow matching over the normalised chunk.
+
+    ``x_t = t * noise + (1 - t) * a`` with ``t ~ Beta(1.5, 1)`` rescaled to [0.001, 1] (pi0's
+    schedule, which favours noisy times); the network regresses the velocity ``u = noise - a``.
+    Sampling integrates ``dx/dt = v`` with Euler steps from pure noise at ``t = 1`` to ``t = 0``.
+
+    Args:
+        cond_dim: width of the fused features.
+        chunk: chunk length H.
+        hidden: hidden widths of the velocity MLP.
+        steps: Euler steps at inference.
+        time_dim: width of the sinusoidal time features.
+    """
+
+    def __init__(self, cond_dim: int, chunk: int, hidden: Sequence[int], steps: int, time_dim: int = 32):
+        super().__init__()
+        self.chunk, self.steps, self.time_dim = chunk, steps, time_dim
+        self.net = mlp(chunk * ACTION_DIM + time_dim + cond_dim, hidden, chunk * ACTION_DIM, activation=nn.GELU)
+        self._beta = torch.distributions.Beta(torch.tensor(1.5), torch.tensor(1.0))
+
+    def _time_features(self, t: torch.Tensor) -> torch.Tensor:
+        half = self.time_dim // 2
+        freqs = torch.exp(torch.linspace(0.0, math.log(1000.0), half, device=t.device, dtype=t.dtype))
+        angles = t[:, None] * freqs * (2 * math.pi)
+        return torch.cat([angles.sin(), angles.cos()], dim=-1)
+
+    def velocity(self, x_t: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """Velocity (B, H, 7) at noisy chunk ``x_t`` (B, H, 7), times ``t`` (B,), features (B, D)."""
+        inputs = torch.cat([x_t.flatten(1), self._time_features(t), cond], dim=-1)
+        return self.net(inputs).view(-1, self.chunk, ACTION_DIM)
+
+    def loss(self, cond: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """Masked MSE between predicted and true velocity."""
+        b = target.shape[0]
+        t = (self._beta.sample((b,)) * 0.999 + 0.001).to(target.device, target.dtype)
+        noise = torch.randn_like(target)
+        x_t = t[:, None, None] * noise + (1.0 - t[:, None, None]) * target
+        return masked_mse(self.velocity(x_t, t, cond), noise - target, valid)
+
+    def sample(self, cond: torch.Tensor) -> torch.Tensor:
+        """(B, D) -> (B, H, 7) normalised actions (random: uses torch's global generator)."""
+        x = torch.randn(cond.shape[0], self.chunk, ACTION_DIM, device=cond.device, dtype=cond.dtype)
+        dt = 1.0 / self.steps
+        for i in range(self.steps):
+            t = torch.full((cond.shape[0],), 1.0 - i * dt, device=cond.device, dtype=cond.dtype)
+            x = x - dt * self.velocity(x, t, cond)
+        return x
+
+
+class GeometricHead(nn.Module):
+    """The paper's hand-eye regressor: ``layers`` linear layers with GELU, hidden ``hidden``.
+
+    Args:
+        in_dim: input feature width.
+        hidden: hidden width (paper: 1024).
+        layers: number of linear layers (paper: 3).
+        rotation_only: predict omega (3,) only instead of [tau, omega] (6,).
+    """
+
+    def __init__(self, in_dim: int, hidden: int, layers: int, rotation_only: bool):
+        super().__init__()
+        self.rotation_only = rotation_only
+        self.net = mlp(in_dim, [hidden] * (layers - 1), 3 if rotation_only else 6, activation=nn.GELU)
+
+    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor]:
+        """(B, in_dim) -> (tau (B, 3) or None when rotation-only, omega (B, 3) axis-angle)."""
+        out = self.net(features)
+        if self.rotation_only:
+            return None, out
+        return out[:, :3], out[:, 3:]
+
+
+# --------------------------------------------------------------------------------------------------
+# Normalisation
+# --------------------------------------------------------------------------------------------------
+
+
+def compute_normalization(
+    action: ArrayLike, proprio: ArrayLike, action_is_pad: ArrayLike | None = None
+) -> dict[str, dict[str, np.ndarray]]:
+    """Mean and std of actions and proprio, in the format of :meth:`CamVLALite.set_normalization`.
+
+    Args:
+        action: (N, 7) or (N, H, 7) actions, in the policy's action frame.
+        proprio: (N, P) proprio, in the policy's state frame.
+        action_is_pad: (N, H) bool for chunked actions: padded steps are left out.
+
+    Returns:
+        ``{"action": {"mean": (7,), "std": (7,)}, "proprio": {"mean": (P,), "std": (P,)}}``.
+    """
+    action = np.asarray(action, dtype=np.float64)
+    if action_is_pad is not None:
+        action = action[~np.asarray(action_is_pad, dtype=bool)]
+    action = action.reshape(-1, ACTION_DIM)
+    proprio = np.asarray(proprio, dtype=np.float64)
+    return {
+        "action": {"mean": action.mean(0), "std": action.std(0)},
+        "proprio": {"mean": proprio.mean(0), "std": proprio.std(0)},
+    }
+
+
+# --------------------------------------------------------------------------------------------------
+# Policy
+# --------------------------------------------------------------------------------------------------
+
+
+class CamVLALite(nn.Module):
+    """CamVLA-lite policy (see the module docstring for the architecture and the API).
+
+    Args:
+        config: the options; a preset such as ``PolicyConfig.camvla()``.
+        text_encoder: replaces all-MiniLM-L6-v2 for ``language="minilm"`` (``texts -> (N, 384)``).
+        instruction_cache: instruction -> (384,) embeddings already computed (checkpoints).
+
+    Attributes:
+        instruction: the instruction :meth:`select_action` conditions on (set by :meth:`reset`).
+    """
+
+    def __init__(
+        self,
+        config: PolicyConfig,
+        text_encoder: TextEncoder | None = None,
+        instruction_cache: dict[str, torch.Tensor] | None = None,
+    ):
+        super().__init__()
+        if not isinstance(config, PolicyConfig):
+            raise TypeError(f"config must be a PolicyConfig, got {type(config).__name__}")
+        self.config = config
+        c = config
+        self.encoder = build_image_encoder(c.encoder, c.encoder_channels, c.coord_conv)
+        channels = self.encoder.out_channels
+        self.pool = SpatialSoftmax(channels, c.num_keypoints) if c.pool == "spatial_softmax" else MeanPool(channels)
+        self.language = InstructionEmbedding(
+            c.language, c.language_dim, c.instructions, text_encoder, instruction_cache
+        )
+        fused_dim = c.hidden[-1]
+        trunk_in = self.pool.out_dim + c.language_dim + c.proprio_dim
+        self.trunk = mlp(trunk_in, c.hidden[:-1], fused_dim, final_activation=True)
+        if c.action_head == "mse":
+            self.action_head: nn.Module = MSEActionHead(fused_dim, c.chunk, c.head_hidden)
+        else:
+            self.action_head = FlowActionHead(fused_dim, c.chunk, c.head_hidden, c.flow_steps)
+        geo_in = channels if c.geo_features == "encoder" else fused_dim
+        self.geometric_head = (
+            GeometricHead(geo_in, c.geo_hidden, c.geo_layers, c.geo_rotation_only) if c.geometric_head else None
+        )
+        # Buffers, so they follow .to(device) and live in the state dict (checkpoints round-trip).
+        self.register_buffer("action_mean", torch.zeros(ACTION_DIM))
+        self.register_buffer("action_std", torch.ones(ACTION_DIM))
+        self.register_buffer("proprio_mean", torch.zeros(c.proprio_dim))
+        self.register_buffer("proprio_std", torch.ones(c.proprio_dim))
+        self.instruction: str | None = None
+        self._queue: collections.deque[np.ndarray] = collections.deque()
+        self._last_pass: dict[str, Any] | None = None
+
+    # ------------------------------------------------------------------------------------------
+    # Normalisation
+    # ------------------------------------------------------------------------------------------
+    def set_normalization(self, stats: Mapping[str, Mapping[str, ArrayLike]]) -> None:
+        """Set action and proprio mean/std (e.g. from :func:`compute_normalization`).
+
+        Args:
+            stats: ``{"action": {"mean": (7,), "std": (7,)}, "proprio": {"mean": (P,), "std": (P,)}}``;
+                stds are floored at ``MIN_STD``.
+
+        Raises:
+            ValueError: on missing keys, wrong shapes, or non-finite values.
+        """
+        values = {}
+        for key, dim in (("action", ACTION_DIM), ("proprio", self.config.proprio_dim)):
+            if key not in stats or "mean" not in stats[key] or "std" not in stats[key]:
+                raise ValueError(f"normalisation stats need stats[{key!r}]['mean'] and ['std'], got {dict(stats)}")
+            for part in ("mean", "std"):
+                value = torch.as_tensor(np.asarray(stats[key][part], dtype=np.float32))
+                if value.shape != (dim,) or not torch.isfinite(value).all():
+                    raise ValueError(f"stats[{key!r}][{part!r}] must be {dim} finite numbers, got {value.tolist()}")
+                values[f"{key}_{part}"] = value.clamp(min=MIN_STD) if part == "std" else value
+        for name, value in values.items():  # all checked first: a bad proprio entry leaves the action stats alone
+            getattr(self, name).copy_(value)
+
+    def normalization(self) -> dict[str, dict[str, np.ndarray]]:
+        """The current stats, in :meth:`set_normalization`'s format."""
+        return {
+            key: {part: getattr(self, f"{key}_{part}").detach().cpu().numpy().copy() for part in ("mean", "std")}
+            for key in ("action", "proprio")
+        }
+
+    # ------------------------------------------------------------------------------------------
+    # Network
+    # ------------------------------------------------------------------------------------------
+    @property
+    def device(self) -> torch.device:
+        return self.action_mean.device
+
+    def _prepare_images(self, image: torch.Tensor, augment: bool) -> torch.Tensor:
+        """uint8 (B, 3, H, W) -> float (B, 3, S, S): resized, [shifted], roughly zero-mean."""
+        if image.dtype != torch.uint8 or image.ndim != 4 or image.shape[1] != 3:
+            raise ValueError(f"image must be uint8 (B, 3, H, W), got {image.dtype} {tuple(image.shape)}")
+        x = image.to(self.device).float().div_(255.0)
+        size = self.config.image_size
+        if x.shape[-2:] != (size, size):
+            x = F.interpolate(x, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
+        if augment:
+            x = random_shift(x, self.config.crop)
+        return (x - 0.5) / 0.25
+
+    def _instructions(self, batch: Mapping[str, Any], b: int) -> list[str]:
+        instruction = batch.get("instruction")
+        if isinstance(instruction, str):
+            return [instruction] * b
+        if instruction is None or len(instruction) != b:
+            raise ValueError(f"batch['instruction'] must be a string or {b} strings, got {instruction!r}")
+        return list(instruction)
+
+    def _network(self, batch: Mapping[str, Any], augment: bool) -> dict[str, torch.Tensor | None]:
+        """One forward pass: normalised chunk, hand-eye, and the features that produced them.
+
+        Returns:
+            ``fused`` (B, D) trunk features and ``tau`` (B, 3) / ``omega`` (B, 3) (None without a
+            geometric head; ``tau`` None when rotation-only).
+        """
+        image = torch.as_tensor(batch["image"])
+        b = image.shape[0]
+        proprio = torch.as_tensor(batch["proprio"], dtype=torch.float32).to(self.device)
+        if proprio.shape != (b, self.config.proprio_dim):
+            raise ValueError(f"proprio must be (B, {self.config.proprio_dim}) = ({b}, ...), got {tuple(proprio.shape)}")
+        fmap = self.encoder(self._prepare_images(image, augment))
+        fused = self.trunk(
+            torch.cat(
+                [
+                    self.pool(fmap),
+                    self.language(self._instructions(batch, b)),
+                    (proprio - self.proprio_mean) / self.proprio_std,
+                ],
+                dim=-1,
+            )
+        )
+        tau = omega = None
+        if self.geometric_head is not None:
+            geo_in = fmap.mean(dim=(2, 3)) if self.config.geo_features == "encoder" else fused
+            tau, omega = self.geometric_head(geo_in.detach() if self.config.geo_detach else geo_in)
+        return {"fused": fused, "tau": tau, "omega": omega}
+
+    def compute_losses(self, batch: Mapping[str, Any]) -> dict[str, torch.Tensor]:
+        """Loss terms and errors as tensors (``loss``, ``loss_act`` and, with a geometric head,
+        ``loss_ext``, ``rot_err_deg``, ``trans_err_cm``); :meth:`forward` reports them as floats.
+
+        Args:
+            batch: a collated :class:`camvla_suite.data.dataset.DemoDataset` batch: ``image``
+                (B, 3, H, W) uint8, ``proprio`` (B, P), ``action`` (B, H, 7), ``action_is_pad``
+                (B, H), ``instruction``; with a geometric head also ``tau`` (B, 3), ``omega``
+                (B, 3) and optionally ``T_base_cam`` (B, 4, 4) (the rotation error's reference).
+        """
+        out = self._network(batch, augment=self.training)
+        action = torch.as_tensor(batch["action"], dtype=torch.float32).to(self.device)
+        b, h = action.shape[0], self.config.chunk
+        if action.shape != (b, h, ACTION_DIM):
+            raise ValueError(f"action must be (B, {h}, 7) (chunk={h}), got {tuple(action.shape)}")
+        pad = batch.get("action_is_pad")
+        valid = torch.ones(b, h, dtype=torch.bool) if pad is None else ~torch.as_tensor(pad, dtype=torch.bool)
+        target = (action - self.action_mean) / self.action_std
+        terms = {"loss_act": self.action_head.loss(out["fused"], target, valid.to(self.device))}
+        terms["loss"] = terms["loss_act"]
+        if self.geometric_head is not None:
+            terms.update(self._hand_eye_terms(out["tau"], out["omega"], batch))
+            terms["loss"] = terms["loss_act"] + self.config.lambda_ext * terms["loss_ext"]
+        return terms
+
+    def _hand_eye_terms(
+        self, tau: torch.Tensor | None, omega: torch.Tensor, batch: Mapping[str, Any]
+    ) -> dict[str, torch.Tensor]:
+        """``loss_ext`` and the (detached) rotation and translation errors."""
+        for key in ("omega",) if tau is None else ("tau", "omega"):
+            if key not in batch:
+                raise KeyError(f"batch has no {key!r}: the geometric head needs hand-eye labels (tau, omega)")
+        omega_gt = torch.as_tensor(batch["omega"], dtype=torch.float32).to(self.device)
+        if "T_base_cam" in batch:
+            R_gt = torch.as_tensor(batch["T_base_cam"], dtype=torch.float32).to(self.device)[:, :3, :3]
+        else:
+            R_gt = axis_angle_to_matrix_torch(omega_gt)
+        R_pred = axis_angle_to_matrix_torch(omega)
+        if self.config.geo_rot_loss == "axis_angle":
+            rot_term = ((omega - omega_gt) ** 2).sum(-1)
+        else:
+            rot_term = ((R_pred - R_gt) ** 2).sum(dim=(-2, -1))
+        terms = {"rot_err_deg": torch.rad2deg(rotation_angle_torch(R_pred.transpose(-1, -2) @ R_gt)).mean().detach()}
+        if tau is not None:
+            tau_gt = torch.as_tensor(batch["tau"], dtype=torch.float32).to(self.device)
+            rot_term = rot_term + ((tau - tau_gt) ** 2).sum(-1)
+            terms["trans_err_cm"] = (100.0 * (tau - tau_gt).norm(dim=-1)).mean().detach()
+        terms["loss_ext"] = rot_term.mean()
+        return terms
+
+    def forward(self, batch: Mapping[str, Any], prefix: str | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+        """Training/validation loss of a batch (lerobot style).
+
+        Args:
+            batch: see :meth:`compute_losses`.
+            prefix: metric namespace; None: ``"train"`` in training mode, ``"valid"`` otherwise.
+
+        Returns:
+            ``(loss, metrics)``: the scalar ``L_act + lambda * L_ext`` to back-propagate, and floats
+            ``{prefix}/loss``, ``/loss_act``, ``/loss_ext``, ``/rot_err_deg``, ``/trans_err_cm``
+            (the last three only with a geometric head; no translation when rotation-only).
+        """
+        terms = self.compute_losses(batch)
+        prefix = prefix if prefix is not None else ("train" if self.training else "valid")
+        return terms["loss"], {f"{prefix}/{k}": float(v.detach()) for k, v in terms.items()}
+
+    @torch.no_grad()
+    def predict(self, batch: Mapping[str, Any]) -> dict[str, torch.Tensor]:
+        """Inference on a batch (no augmentation in any mode, no gradients).
+
+        Args:
+            batch: ``image`` (B, 3, H, W) uint8, ``proprio`` (B, P), ``instruction``.
+
+        Returns:
+            ``action`` (B, H, 7) in ``config.action_frame`` (de-normalised), and with a geometric
+            head ``omega`` (B, 3), ``R_base_cam`` (B, 3, 3) float64, ``tau`` (B, 3) unless rotation-only.
+        """
+        out = self._network(batch, augment=False)
+        result = {"action": self.action_head.sample(out["fused"]) * self.action_std + self.action_mean}
+        if out["omega"] is not None:
+            result["omega"] = out["omega"]
+            # float64 Rodrigues: orthonormal to ~1e-16, whatever the network's precision.
+            result["R_base_cam"] = axis_angle_to_matrix_torch(out["omega"].double())
+            if out["tau"] is not None:
+                result["tau"] = out["tau"]
+        return result
+
+    # ------------------------------------------------------------------------------------------
+    # Acting in an env
+    # ------------------------------------------------------------------------------------------
+    def reset(self, instruction: str | None = None) -> None:
+        """Start an episode: clear the action queue and the cached pass; optionally set the instruction."""
+        self._queue.clear()
+        self._last_pass = None
+        if instruction is not None:
+            if not isinstance(instruction, str) or not instruction:
+                raise ValueError(f"instruction must be a non-empty string, got {instruction!r}")
+            self.instruction = instruction
+
+    def _observation(self, obs: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        if "image" not in obs or "proprio" not in obs:
+            raise KeyError(f"obs needs 'image' and 'proprio', got keys {sorted(obs)}")
+        image = np.asarray(obs["image"])
+        if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+            raise ValueError(f"obs['image'] must be uint8 (H, W, 3), got {image.dtype} {image.shape}")
+        proprio = np.asarray(obs["proprio"], dtype=np.float32)
+        if proprio.shape != (self.config.proprio_dim,):
+            raise ValueError(f"obs['proprio'] must be ({self.config.proprio_dim},), got {proprio.shape}")
+        return image, proprio
+
+    def _pass_for(self, obs: Mapping[str, Any], new_chunk: bool = False) -> dict[str, Any]:
+        """The network's outputs for ``obs``: the cached pass if it was run on this very
+        observation (same image and proprio bytes, same instruction), else a new pass, cached.
+
+        Args:
+            obs: the env observation.
+            new_chunk: the caller queues the chunk: a cached pass whose chunk was already queued
+                is not reused (an env that returns the same observation twice still gets a new
+                inference every k steps, which matters for the sampling flow head).
+        """
+        image, proprio = self._observation(obs)
+        last = self._last_pass
+        if (
+            last is not None
+            and not (new_chunk and last["queued"])
+            and last["instruction"] == self.instruction
+            and np.array_equal(last["image"], image)
+            and np.array_equal(last["proprio"], proprio)
+        ):
+            return last
+        if self.instruction is None:
+            raise RuntimeError("no instruction: call reset(instruction=...) or set policy.instruction first")
+        out = self.predict(
+            {
+                "image": torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)))[None],
+                "proprio": torch.from_numpy(proprio)[None],
+                "instruction": [self.instruction],
+            }
+        )
+        # Copies: an env may reuse its observation buffers in place.
+        self._last_pass = {
+            "image": image.copy(),
+            "proprio": proprio.copy(),
+            "instruction": self.instruction,
+            "queued": False,
+            "action": out["action"][0].cpu().numpy().astype(np.float32),
+            "R_base_cam": out["R_base_cam"][0].cpu().numpy() if "R_base_cam" in out else None,
+        }
+        return self._last_pass
+
+    def select_action(self, obs: Mapping[str, Any]) -> np.ndarray:
+        """The next action for a single env observation.
+
+        Runs the network when the queue is empty (every ``n_action_steps`` calls) and queues the
+        first ``n_action_steps`` actions of the chunk; returns queued actions in between.
+
+        Args:
+            obs: ``obs["image"]`` (H, W, 3) uint8 top-down, ``obs["proprio"]`` (P,) in ``config.state_frame``.
+
+        Returns:
+            (7,) float32 action ``[dp, dr, g]`` in ``config.action_frame`` (for the CamVLA variants
+            the camera frame: wrap the env in :class:`wrappers.CameraCentricAction`).
+        """
+        if not self._queue:
+            last = self._pass_for(obs, new_chunk=True)
+            last["queued"] = True
+            self._queue.extend(last["action"][: self.config.n_action_steps])
+        return self._queue.popleft().copy()
+
+    def predict_hand_eye(self, obs: Mapping[str, Any]) -> np.ndarray:
+        """Predicted ``R_base_cam`` (3, 3) float64 for :class:`wrappers.PredictedHandEye`.
+
+        The rotation of the pass that produced the current chunk when ``obs`` is that pass's
+        observation, and (``hand_eye_refresh="chunk"``) for the rest of the chunk too; otherwise,
+        or before any pass this episode, the network runs on ``obs`` (see the module docstring).
+
+        Raises:
+            RuntimeError: the policy has no geometric head.
+        """
+        if self.geometric_head is None:
+            raise RuntimeError(f"variant {self.config.variant!r} has no geometric head (config.geometric_head=False)")
+        if self._last_pass is not None and self.config.hand_eye_refresh == "chunk":
+            return self._last_pass["R_base_cam"].copy()
+        return self._pass_for(obs)["R_base_cam"].copy()
+
+    # ------------------------------------------------------------------------------------------
+    # Sizes
+    # ------------------------------------------------------------------------------------------
+    def parameter_counts(self) -> dict[str, int]:
+        """Parameters per component and in total (the frozen sentence encoder is not part of the
+        policy: only its cached outputs are)."""
+        parts = {
+            "encoder": self.encoder,
+            "pool": self.pool,
+            "language": self.language,
+            "trunk": self.trunk,
+            "action_head": self.action_head,
+            "geometric_head": self.geometric_head,
+        }
+        counts = {k: sum(p.numel() for p in m.parameters()) if m is not None else 0 for k, m in parts.items()}
+        counts["total"] = sum(p.numel() for p in self.parameters())
+        return counts
+
+    def geometric_head_fraction(self) -> float:
+        """Share of the policy's parameters in the geometric head (the paper reports 0.19% on a
+        3B-parameter VLA; on a network this small the 1024-wide head dominates)."""
+        counts = self.parameter_counts()
+        return counts["geometric_head"] / counts["total"]
+
+    # ------------------------------------------------------------------------------------------
+    # Checkpoints
+    # ------------------------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write config, weights, normalisation and the instruction cache, atomically.
+
+        A temporary file in the same folder is written, flushed to disk and renamed over ``path``,
+        so a crash leaves either the old checkpoint or the new one, never half a file.
+        """
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        checkpoint = {
+            "format": CHECKPOINT_FORMAT,
+            "config": self.config.to_dict(),
+            "state_dict": {k: v.detach().cpu() for k, v in self.state_dict().items()},
+            "instruction_cache": self.language.cache_state(),
+        }
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                torch.save(checkpoint, f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(
+        cls, path: str | os.PathLike, map_location: str | torch.device = "cpu", text_encoder: TextEncoder | None = None
+    ) -> CamVLALite:
+        """A policy from :meth:`save`; needs the sentence encoder only for instructions it has not cached.
+
+        Raises:
+            ValueError: the file is not a CamVLA-lite checkpoint.
+        """
+        checkpoint = torch.load(Path(path), map_location=map_location, weights_only=True)
+        if not isinstance(checkpoint, dict) or checkpoint.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{path} is not a CamVLA-lite checkpoint (format {CHECKPOINT_FORMAT!r})")
+        policy = cls(
+            PolicyConfig.from_dict(checkpoint["config"]),
+            text_encoder=text_encoder,
+            instruction_cache=InstructionEmbedding.cache_from_state(checkpoint["instruction_cache"]),
+        )
+        policy.load_state_dict(checkpoint["state_dict"])
+        return policy.to(map_location)
