@@ -14,7 +14,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import tempfile
 import time
@@ -23,7 +22,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-from camvla_suite.logs import setup_logging  # noqa: E402
+from camvla_suite.logs import setup_logging, write_json  # noqa: E402
 
 
 def main(argv=None) -> dict:
@@ -112,9 +111,7 @@ def main(argv=None) -> dict:
     print(f"replay rendering {replay_rate:.0f} img/s vs live stepping {live_rate:.0f} img/s: {ratio:.2f}x")
     lazy, eager = rates["lazy"], rates["in_memory"]
     print(f"DataLoader: {lazy:.0f} samples/s lazy ({args.workers} workers), {eager:.0f} in memory")
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2))
+    write_json(args.json, result)
     return result
 
 

@@ -17,7 +17,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import os
 import time
@@ -28,7 +27,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from camvla_suite.logs import setup_logging  # noqa: E402
+from camvla_suite.logs import setup_logging, write_json  # noqa: E402
 
 log = logging.getLogger("env_throughput")
 
@@ -157,10 +156,7 @@ def main(argv=None) -> dict:
     ours, stock = med["ours_reset"], med["stock_reset"]
     print(f"reset speedup {result['reset_speedup']:6.2f}x  (ours {ours:.2f} vs stock {stock:.2f} resets/s)")
     print(f"RSS growth over {args.mem_resets} resets with camera moves: {rss_growth:+.1f} MB")
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=2))
-        log.info("wrote %s", args.json)
+    write_json(args.json, result)
     return result
 
 

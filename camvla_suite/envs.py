@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import os
+import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from typing import Any
 
@@ -156,8 +157,9 @@ def _task_class(base_cls: type, fast_render: bool) -> type:
 
     def _load_model(self):
         base_cls._load_model(self)
-        if self._camvla_base_yaw_deg != 0.0:
-            for robot in self.robots:
+        for robot in self.robots:
+            _exclude_first_link_contact(self.model, robot.robot_model)
+            if self._camvla_base_yaw_deg != 0.0:
                 robot.robot_model.set_base_ori(np.array([0.0, 0.0, np.deg2rad(self._camvla_base_yaw_deg)]))
         if fast_render:
             from camvla_suite.rendering import apply_fast_rendering
@@ -168,6 +170,25 @@ def _task_class(base_cls: type, fast_render: bool) -> type:
 
     suffix = "Fast" if fast_render else "Full"
     return type(f"{base_cls.__name__}_Camvla{suffix}", (base_cls,), {"__init__": __init__, "_load_model": _load_model})
+
+
+def _exclude_first_link_contact(model, robot_model) -> None:
+    """Exclude contacts between the arm's first moving link and the body it hangs from.
+
+    MuJoCo filters parent-child contacts except when the parent is welded to the world, which an
+    arm's base always is. robosuite 1.5.2's Sawyer has its ``right_l0`` link resting on the arm
+    base's collision geom, and that contact's friction locks joint ``right_j0`` (the arm cannot
+    swing sideways at all). Robots without such a contact are unaffected.
+    """
+    first_joint = robot_model.joints[0]
+    parents = {child: parent for parent in model.worldbody.iter("body") for child in parent}
+    for joint in model.worldbody.iter("joint"):
+        if joint.get("name") == first_joint:
+            body = parents.get(joint)
+            parent = parents.get(body)
+            if body is not None and parent is not None and parent.tag == "body":
+                model.contact.append(ET.Element("exclude", body1=parent.get("name"), body2=body.get("name")))
+            return
 
 
 #: Pivot choices of :func:`make_orbit`.

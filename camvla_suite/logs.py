@@ -15,3 +15,16 @@ def setup_logging(level: int = logging.INFO) -> None:
     robosuite_logger = logging.getLogger("robosuite_logs")
     robosuite_logger.propagate = False
     robosuite_logger.setLevel(logging.WARNING)
+
+
+def write_json(path, obj) -> None:
+    """Write ``obj`` as indented JSON, creating parent folders; logged. A None path does nothing."""
+    import json
+    from pathlib import Path
+
+    if path is None:
+        return
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(obj, indent=2))
+    logging.getLogger(__name__).info("wrote %s", path)

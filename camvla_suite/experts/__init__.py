@@ -1,0 +1,86 @@
+"""Scripted experts: privileged-state waypoint policies acting in the robot base frame.
+
+One expert per task, each a phase machine over shared primitives (servo to a pose, open/close the
+gripper until the fingers settle, pick with retries, carry a held object, follow a hinge joint),
+reading the end-effector pose from ``obs["proprio"]`` and object poses from the simulator. Actions
+are 7-D base-frame OSC_POSE deltas in [-1, 1], so the experts work for any supported robot and for
+a robot base rotated about the vertical.
+
+Example:
+    >>> import camvla_suite
+    >>> from camvla_suite.experts import make_expert
+    >>> env = camvla_suite.make_env("Lift", camera=None, horizon=150)
+    >>> expert = make_expert("Lift", env)
+    >>> obs, info = env.reset(seed=0)
+    >>> expert.reset()
+    >>> for _ in range(150):
+    ...     obs, reward, terminated, truncated, info = env.step(expert.act(obs))
+    ...     if info["success"]:
+    ...         break
+    >>> info["success"]
+    True
+    >>> env.close()
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from camvla_suite.experts.base import ScriptedExpert
+from camvla_suite.experts.door import DoorExpert
+from camvla_suite.experts.tabletop import LiftExpert, NutAssemblySquareExpert, PickPlaceCanExpert, StackExpert
+
+__all__ = [
+    "EXPERTS",
+    "HORIZONS",
+    "INSTRUCTIONS",
+    "DoorExpert",
+    "LiftExpert",
+    "NutAssemblySquareExpert",
+    "PickPlaceCanExpert",
+    "ScriptedExpert",
+    "StackExpert",
+    "make_expert",
+]
+
+#: Expert class per robosuite task.
+EXPERTS: dict[str, type[ScriptedExpert]] = {
+    cls.task: cls for cls in (LiftExpert, StackExpert, PickPlaceCanExpert, DoorExpert, NutAssemblySquareExpert)
+}
+
+#: Language instruction per task (robosuite's colours: Lift's and Stack's cubeA are red, cubeB green).
+INSTRUCTIONS: dict[str, str] = {
+    "Lift": "lift the red cube",
+    "Stack": "stack the red cube on the green cube",
+    "PickPlaceCan": "put the can in its bin",
+    "Door": "open the door",
+    "NutAssemblySquare": "fit the square nut onto the square peg",
+}
+
+#: Episode lengths (20 Hz control steps) that leave the experts room for a retry.
+HORIZONS: dict[str, int] = {"Lift": 150, "Stack": 250, "PickPlaceCan": 300, "Door": 200, "NutAssemblySquare": 400}
+
+
+def make_expert(task: str, env: Any, noise: float = 0.0, rng: np.random.Generator | None = None) -> ScriptedExpert:
+    """The scripted expert of a task.
+
+    Args:
+        task: robosuite task name, a key of :data:`EXPERTS`.
+        env: that task's env from :func:`camvla_suite.make_env` (any robot, any base yaw).
+        noise: std of Gaussian noise added to the translation and rotation action components.
+        rng: generator of that noise.
+
+    Returns:
+        The expert; call ``reset()`` after each ``env.reset`` and ``act(obs)`` each step.
+
+    Raises:
+        ValueError: unknown task, or an env made for another task.
+    """
+    if task not in EXPERTS:
+        raise ValueError(f"no scripted expert for task {task!r}; known tasks: {sorted(EXPERTS)}")
+    # make_env subclasses the task class (base rotation, fast rendering): look through the MRO.
+    if not any(cls.__name__ == task for cls in type(env.unwrapped.rs_env).__mro__):
+        raise ValueError(f"the {task} expert needs a {task} env, got {type(env.unwrapped.rs_env).__name__}")
+    return EXPERTS[task](env, noise=noise, rng=rng)
