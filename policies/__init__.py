@@ -13,5 +13,6 @@ The policies arrive with the behaviour-cloning issue; the environments they act 
 
 from policies.camvla_lite import CamVLALite, compute_normalization
 from policies.config import PRESETS, PolicyConfig
+from policies.training import TrainConfig, lr_schedule, train
 
-__all__ = ["PRESETS", "CamVLALite", "PolicyConfig", "compute_normalization"]
+__all__ = ["PRESETS", "CamVLALite", "PolicyConfig", "TrainConfig", "compute_normalization", "lr_schedule", "train"]

@@ -1,0 +1,414 @@
+"""Behaviour-cloning trainer for :class:`policies.camvla_lite.CamVLALite`.
+
+``train(policy, dataset, TrainConfig(...))`` runs AdamW with a linear warm-up + cosine schedule
+(:func:`lr_schedule`), gradient clipping, TensorBoard scalars (``out_dir/tb``), a tqdm bar and
+``logging``. Every ``checkpoint_every`` steps and at the end it writes ``out_dir/checkpoint.pt``
+atomically (temporary file in the same folder, fsync, ``os.replace``): model, optimizer, scheduler,
+step and the torch / numpy / python RNG states. ``resume=True`` continues from that checkpoint;
+the final policy is also written with :meth:`CamVLALite.save` to ``out_dir/policy.pt``.
+
+Exact resume. The batches come from a seeded batch sampler whose order is a function of the step
+alone: epoch ``e`` is the permutation drawn from ``seed + e`` (a reshuffle every epoch), cut into
+``len(dataset) // batch_size`` batches (the incomplete last batch is dropped, unless the dataset is
+smaller than one batch). A resumed run therefore starts exactly at the batch the interrupted run
+would have drawn next, and with the restored RNG states (augmentation and the flow head draw from
+torch's global generator) it reproduces the uninterrupted run's parameters on the same device.
+
+Example:
+    >>> cfg = TrainConfig(steps=100, warmup_steps=10, lr=1e-3, out_dir="outputs/run")
+    >>> round(lr_schedule(9, cfg), 6), lr_schedule(100, cfg)
+    (0.001, 0.0)
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import random
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+from tqdm.auto import tqdm
+
+from policies.camvla_lite import CamVLALite, atomic_torch_save, compute_normalization
+
+__all__ = ["CHECKPOINT_NAME", "POLICY_NAME", "TRAIN_CHECKPOINT_FORMAT", "TrainConfig", "lr_schedule", "train"]
+
+logger = logging.getLogger(__name__)
+
+CHECKPOINT_NAME = "checkpoint.pt"
+POLICY_NAME = "policy.pt"
+#: Stored in every training checkpoint; resuming refuses other files.
+TRAIN_CHECKPOINT_FORMAT = "camvla_lite_train/1"
+#: At most this many samples are read to compute the normalisation (all of a smaller dataset).
+NORM_MAX_SAMPLES = 2048
+
+
+@dataclass
+class TrainConfig:
+    """Options of :func:`train`, validated on construction.
+
+    Raises:
+        ValueError: naming the field and the bad value.
+    """
+
+    steps: int = 10_000  # optimizer steps in total (a resumed run stops at the same total)
+    batch_size: int = 64  # samples per step
+    lr: float = 1e-4  # peak learning rate, reached at the end of the warm-up
+    weight_decay: float = 1e-4  # AdamW decoupled weight decay
+    warmup_steps: int = 500  # linear warm-up steps (then cosine decay to 0 at `steps`); <= steps
+    grad_clip: float = 1.0  # max global gradient norm; 0 = no clipping
+    seed: int = 0  # seeds torch, numpy, python and the batch order
+    device: str = "auto"  # "auto" (cuda if available, else cpu), "cpu", "cuda", "cuda:1", ...
+    checkpoint_every: int = 1000  # steps between checkpoints (one is always written at the end); 0 = end only
+    log_every: int = 50  # steps between TensorBoard / log lines (metrics averaged over the interval)
+    eval_every: int = 0  # steps between validation passes over valid_dataset; 0 = never
+    num_workers: int = 0  # DataLoader worker processes
+    out_dir: str | os.PathLike = "outputs/train"  # checkpoint.pt, policy.pt and tb/ go here
+
+    def __post_init__(self):
+        for name, minimum in (
+            ("steps", 1),
+            ("batch_size", 1),
+            ("warmup_steps", 0),
+            ("checkpoint_every", 0),
+            ("log_every", 1),
+            ("eval_every", 0),
+            ("num_workers", 0),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+                raise ValueError(f"TrainConfig.{name} must be an integer >= {minimum}, got {value!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
+            raise ValueError(f"TrainConfig.seed must be an integer, got {self.seed!r}")
+        if self.warmup_steps > self.steps:
+            raise ValueError(f"TrainConfig.warmup_steps={self.warmup_steps!r} must be <= steps={self.steps!r}")
+        for name, positive in (("lr", True), ("weight_decay", False), ("grad_clip", False)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"TrainConfig.{name} must be a finite number, got {value!r}")
+            if value < 0 or (positive and value == 0):
+                raise ValueError(f"TrainConfig.{name} must be {'> 0' if positive else '>= 0'}, got {value!r}")
+        if not isinstance(self.device, str):
+            raise ValueError(f"TrainConfig.device must be a string, got {self.device!r}")
+        if self.device != "auto":
+            try:
+                torch.device(self.device)
+            except (RuntimeError, ValueError) as e:
+                raise ValueError(f"TrainConfig.device must be 'auto' or a torch device, got {self.device!r}") from e
+        if not isinstance(self.out_dir, (str, os.PathLike)) or not str(self.out_dir):
+            raise ValueError(f"TrainConfig.out_dir must be a non-empty path, got {self.out_dir!r}")
+
+    def resolved_device(self) -> torch.device:
+        """The device to train on (``"auto"`` resolved)."""
+        if self.device == "auto":
+            return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        return torch.device(self.device)
+
+
+def lr_schedule(step: int, cfg: TrainConfig) -> float:
+    """Learning rate of optimizer step ``step`` (0-based): linear warm-up, then cosine decay to 0.
+
+    Warm-up: ``lr * (step + 1) / warmup_steps`` for ``step < warmup_steps`` (the peak ``lr`` at the
+    last warm-up step). Then ``lr * (1 + cos(pi * p)) / 2`` with ``p = (step - warmup) / (steps -
+    warmup)``: ``lr`` at the first decay step, 0 at ``steps`` (and after).
+    """
+    if step < 0:
+        raise ValueError(f"step must be >= 0, got {step}")
+    if step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    decay = cfg.steps - cfg.warmup_steps
+    if decay <= 0:
+        return cfg.lr
+    progress = min(1.0, (step - cfg.warmup_steps) / decay)
+    return cfg.lr * 0.5 * (1.0 + math.cos(math.pi * progress))
+
+
+# --------------------------------------------------------------------------------------------------
+# Data
+# --------------------------------------------------------------------------------------------------
+
+
+class _StepBatchSampler(Sampler[list[int]]):
+    """Endless batches of indices whose order depends only on (seed, step): see the module docstring."""
+
+    def __init__(self, n: int, batch_size: int, seed: int, start_step: int = 0):
+        if n < 1:
+            raise ValueError("the training dataset is empty")
+        self.n, self.seed, self.start_step = n, seed, start_step
+        self.batch_size = min(batch_size, n)
+        self.batches_per_epoch = n // self.batch_size
+
+    def __iter__(self) -> Iterator[list[int]]:
+        epoch, offset = divmod(self.start_step, self.batches_per_epoch)
+        while True:
+            perm = torch.randperm(self.n, generator=torch.Generator().manual_seed(self.seed + epoch)).tolist()
+            for b in range(offset, self.batches_per_epoch):
+                yield perm[b * self.batch_size : (b + 1) * self.batch_size]
+            epoch, offset = epoch + 1, 0
+
+
+def _normalization_from(dataset: Dataset, seed: int) -> dict[str, dict[str, np.ndarray]]:
+    """:func:`compute_normalization` over all of ``dataset``, or a seeded sample of NORM_MAX_SAMPLES."""
+    n = len(dataset)
+    indices = np.arange(n)
+    if n > NORM_MAX_SAMPLES:
+        indices = np.sort(np.random.default_rng(seed).choice(n, NORM_MAX_SAMPLES, replace=False))
+    actions, proprio, pads = [], [], []
+    for i in indices:
+        sample = dataset[int(i)]
+        actions.append(np.asarray(sample["action"], dtype=np.float64))
+        proprio.append(np.asarray(sample["proprio"], dtype=np.float64))
+        pad = sample.get("action_is_pad")
+        pads.append(np.zeros(actions[-1].shape[:-1], bool) if pad is None else np.asarray(pad, dtype=bool))
+    action = np.stack(actions)
+    return compute_normalization(action, np.stack(proprio), np.stack(pads) if action.ndim == 3 else None)
+
+
+def _has_default_normalization(policy: CamVLALite) -> bool:
+    stats = policy.normalization()
+    return all(np.all(stats[key]["mean"] == 0) and np.all(stats[key]["std"] == 1) for key in ("action", "proprio"))
+
+
+# --------------------------------------------------------------------------------------------------
+# Checkpoints
+# --------------------------------------------------------------------------------------------------
+
+
+def _rng_state() -> dict[str, Any]:
+    np_state = np.random.get_state(legacy=False)
+    state = {
+        "torch": torch.get_rng_state(),
+        "numpy": {
+            "bit_generator": np_state["bit_generator"],
+            "key": torch.from_numpy(np.asarray(np_state["state"]["key"], dtype=np.int64)),
+            "pos": int(np_state["state"]["pos"]),
+            "has_gauss": int(np_state["has_gauss"]),
+            "gauss": float(np_state["gauss"]),
+        },
+        "python": random.getstate(),
+    }
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _set_rng_state(state: Mapping[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    s = state["numpy"]
+    np.random.set_state(
+        {
+            "bit_generator": s["bit_generator"],
+            "state": {"key": s["key"].numpy().astype(np.uint32), "pos": s["pos"]},
+            "has_gauss": s["has_gauss"],
+            "gauss": s["gauss"],
+        }
+    )
+    version, internal, gauss = state["python"]
+    random.setstate((version, tuple(internal), gauss))
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def _checkpoint(policy, optimizer, scheduler, step: int, cfg: TrainConfig, n_data: int) -> dict[str, Any]:
+    return {
+        "format": TRAIN_CHECKPOINT_FORMAT,
+        "step": step,
+        "policy_config": policy.config.to_dict(),
+        "model": {k: v.detach().cpu() for k, v in policy.state_dict().items()},
+        "instruction_cache": policy.language.cache_state(),
+        "optimizer": optimizer.state_dict(),
+        "scheduler": scheduler.state_dict(),
+        "rng": _rng_state(),
+        "seed": cfg.seed,
+        "batch_size": cfg.batch_size,
+        "dataset_len": n_data,
+    }
+
+
+def _restore(path: Path, policy, optimizer, scheduler, cfg: TrainConfig, n_data: int) -> int:
+    """Load ``path`` into the objects; returns the step it was written at."""
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(ckpt, dict) or ckpt.get("format") != TRAIN_CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not a training checkpoint (format {TRAIN_CHECKPOINT_FORMAT!r})")
+    if ckpt["policy_config"] != policy.config.to_dict():
+        raise ValueError(f"{path} was written for another policy config; resume with the same PolicyConfig")
+    for key, now in (("seed", cfg.seed), ("batch_size", cfg.batch_size), ("dataset_len", n_data)):
+        if ckpt[key] != now:
+            logger.warning(
+                "resuming %s with %s=%r (checkpoint: %r): not an exact continuation", path, key, now, ckpt[key]
+            )
+    policy.load_state_dict(ckpt["model"])
+    if policy.language.kind == "minilm":
+        policy.language.cache.update(type(policy.language).cache_from_state(ckpt["instruction_cache"]))
+    optimizer.load_state_dict(ckpt["optimizer"])
+    scheduler.load_state_dict(ckpt["scheduler"])
+    _set_rng_state(ckpt["rng"])
+    return int(ckpt["step"])
+
+
+# --------------------------------------------------------------------------------------------------
+# Training
+# --------------------------------------------------------------------------------------------------
+
+
+def _seed_everything(seed: int) -> None:
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+    random.seed(seed)
+
+
+@torch.no_grad()
+def _evaluate(policy: CamVLALite, loader: DataLoader, seed: int) -> dict[str, float]:
+    """Mean validation metrics (sample-weighted); the training RNG streams are left untouched."""
+    was_training = policy.training
+    policy.eval()
+    sums: dict[str, float] = {}
+    count = 0
+    devices = [policy.device] if policy.device.type == "cuda" else []
+    with torch.random.fork_rng(devices=devices):
+        torch.manual_seed(seed)
+        for batch in loader:
+            b = len(batch["action"])
+            _, metrics = policy(batch, prefix="valid")
+            for k, v in metrics.items():
+                sums[k] = sums.get(k, 0.0) + v * b
+            count += b
+    policy.train(was_training)
+    return {k: v / max(count, 1) for k, v in sums.items()}
+
+
+def train(
+    policy: CamVLALite,
+    train_dataset: Dataset,
+    cfg: TrainConfig,
+    valid_dataset: Dataset | None = None,
+    resume: bool = False,
+) -> dict[str, float]:
+    """Behaviour-cloning training of ``policy`` on ``train_dataset`` (see the module docstring).
+
+    Args:
+        policy: the policy, trained in place; its normalisation is computed from ``train_dataset``
+            first when it still has the defaults (zero mean, unit std).
+        train_dataset: samples in :class:`camvla_suite.data.dataset.DemoDataset`'s format.
+        cfg: the options.
+        valid_dataset: evaluated every ``cfg.eval_every`` steps (``valid/*`` scalars).
+        resume: continue from ``out_dir/checkpoint.pt``.
+
+    Returns:
+        ``train/loss`` (mean over the last log interval), the other ``train/*`` metrics of that
+        interval, ``valid/*`` of the last evaluation, ``steps`` (total reached), ``seconds`` (this
+        call's wall time).
+
+    Raises:
+        FileExistsError: ``resume=False`` and ``out_dir/checkpoint.pt`` exists.
+        FileNotFoundError: ``resume=True`` and there is no checkpoint.
+    """
+    from torch.utils.tensorboard import SummaryWriter  # slow import: only when training
+
+    if not isinstance(cfg, TrainConfig):
+        raise TypeError(f"cfg must be a TrainConfig, got {type(cfg).__name__}")
+    start_time = time.perf_counter()
+    out_dir = Path(cfg.out_dir)
+    ckpt_path = out_dir / CHECKPOINT_NAME
+    if resume and not ckpt_path.is_file():
+        raise FileNotFoundError(f"resume=True but there is no checkpoint at {ckpt_path}")
+    if not resume and ckpt_path.exists():
+        raise FileExistsError(f"{ckpt_path} exists: pass resume=True to continue that run, or use another out_dir")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    device = cfg.resolved_device()
+    n_data = len(train_dataset)
+
+    _seed_everything(cfg.seed)
+    if not resume and _has_default_normalization(policy):
+        logger.info("computing normalisation from %d training samples", min(n_data, NORM_MAX_SAMPLES))
+        policy.set_normalization(_normalization_from(train_dataset, cfg.seed))
+    policy.to(device)
+    policy.train()
+    optimizer = torch.optim.AdamW(
+        [p for p in policy.parameters() if p.requires_grad], lr=cfg.lr, weight_decay=cfg.weight_decay
+    )
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_schedule(s, cfg) / cfg.lr)
+    step = 0
+    if resume:
+        step = _restore(ckpt_path, policy, optimizer, scheduler, cfg, n_data)
+        logger.info("resumed %s at step %d", ckpt_path, step)
+
+    pin = device.type == "cuda"
+    loader = DataLoader(
+        train_dataset,
+        batch_sampler=_StepBatchSampler(n_data, cfg.batch_size, cfg.seed, start_step=step),
+        num_workers=cfg.num_workers,
+        pin_memory=pin,
+        generator=torch.Generator().manual_seed(cfg.seed),  # worker seeds
+        persistent_workers=False,
+    )
+    valid_loader = None
+    if valid_dataset is not None and cfg.eval_every > 0:
+        valid_loader = DataLoader(
+            valid_dataset, batch_size=cfg.batch_size, shuffle=False, num_workers=cfg.num_workers, pin_memory=pin
+        )
+
+    writer = SummaryWriter(log_dir=str(out_dir / "tb"), purge_step=step if resume else None)
+    sums: dict[str, float] = {}
+    n_sum = 0
+    last_train: dict[str, float] = {}
+    last_valid: dict[str, float] = {}
+    batches = iter(loader)
+    bar = tqdm(total=cfg.steps, initial=step, desc="train", dynamic_ncols=True, disable=None)
+    try:
+        while step < cfg.steps:
+            batch = next(batches)
+            loss, metrics = policy(batch, prefix="train")
+            if not math.isfinite(metrics["train/loss"]):
+                raise FloatingPointError(f"non-finite training loss {metrics['train/loss']} at step {step}")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            params = [p for group in optimizer.param_groups for p in group["params"]]
+            if cfg.grad_clip > 0:
+                grad_norm = float(torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip))
+            else:
+                grad_norm = float(torch.norm(torch.stack([p.grad.norm() for p in params if p.grad is not None])))
+            metrics["train/grad_norm"] = grad_norm
+            metrics["train/lr"] = optimizer.param_groups[0]["lr"]
+            optimizer.step()
+            scheduler.step()
+            step += 1
+            bar.update(1)
+            for k, v in metrics.items():
+                sums[k] = sums.get(k, 0.0) + v
+            n_sum += 1
+
+            if step % cfg.log_every == 0 or step == cfg.steps:
+                last_train = {k: v / n_sum for k, v in sums.items()}
+                for k, v in last_train.items():
+                    writer.add_scalar(k, v, step)
+                bar.set_postfix(loss=f"{last_train['train/loss']:.4f}", lr=f"{last_train['train/lr']:.2e}")
+                logger.info(
+                    "step %d/%d loss %.5f lr %.3e", step, cfg.steps, last_train["train/loss"], metrics["train/lr"]
+                )
+                sums, n_sum = {}, 0
+            if valid_loader is not None and (step % cfg.eval_every == 0 or step == cfg.steps):
+                last_valid = _evaluate(policy, valid_loader, cfg.seed)
+                for k, v in last_valid.items():
+                    writer.add_scalar(k, v, step)
+                logger.info("step %d valid loss %.5f", step, last_valid.get("valid/loss", float("nan")))
+            if (cfg.checkpoint_every > 0 and step % cfg.checkpoint_every == 0) or step == cfg.steps:
+                atomic_torch_save(_checkpoint(policy, optimizer, scheduler, step, cfg, n_data), ckpt_path)
+                logger.info("checkpoint at step %d: %s", step, ckpt_path)
+    finally:
+        bar.close()
+        writer.close()
+        del batches  # shuts worker processes down
+
+    policy.save(out_dir / POLICY_NAME)
+    seconds = time.perf_counter() - start_time
+    logger.info("trained to step %d in %.1f s; policy saved to %s", step, seconds, out_dir / POLICY_NAME)
+    return {**last_train, **last_valid, "steps": step, "seconds": seconds}

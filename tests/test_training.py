@@ -1,0 +1,262 @@
+"""Behaviour-cloning trainer: schedule, learning, exact resume after a kill, atomic checkpoints, config.
+
+Tiny networks on a synthetic in-memory dataset in DemoDataset's format; about 10 s on one CPU thread.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from torch.utils.data import Dataset
+
+from camvla_suite import geometry
+from policies import CamVLALite, PolicyConfig
+from policies.training import CHECKPOINT_NAME, POLICY_NAME, TrainConfig, lr_schedule, train
+
+INSTRUCTIONS = ("lift the cube", "open the door")
+TINY = {
+    "language": "learned",
+    "instructions": INSTRUCTIONS,
+    "image_size": 16,
+    "encoder_channels": (8, 8),
+    "num_keypoints": 4,
+    "hidden": (32,),
+    "head_hidden": (32,),
+    "geo_hidden": 16,
+    "chunk": 4,
+    "n_action_steps": 2,
+    "crop": 1,  # augmentation on: the resume test must restore torch's RNG to be exact
+}
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Shared cores: one thread is faster than contention, and bitwise deterministic."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+class SyntheticDemos(Dataset):
+    """In-memory samples in DemoDataset's format; actions are a fixed linear map of proprio (learnable).
+
+    Args:
+        n: number of samples.
+        fail_on_call: ``__getitem__`` raises RuntimeError on this call (1-based), simulating a kill.
+    """
+
+    def __init__(self, n: int = 32, chunk: int = 4, seed: int = 0, fail_on_call: int | None = None):
+        g = torch.Generator().manual_seed(seed)
+        rng = np.random.default_rng(seed)
+        self.images = torch.randint(0, 256, (n, 3, 32, 32), dtype=torch.uint8, generator=g)
+        self.proprio = torch.randn(n, 8, generator=g) * 0.5 + 1.0
+        W = torch.randn(8, chunk * 7, generator=torch.Generator().manual_seed(123)) * 0.3
+        self.action = (self.proprio @ W).view(n, chunk, 7)
+        self.pad = torch.zeros(n, chunk, dtype=torch.bool)
+        self.pad[::5, -1] = True
+        R = geometry.random_rotation(rng, 1)[0]
+        self.T = torch.eye(4)
+        self.T[:3, :3] = torch.from_numpy(R).float()
+        self.T[:3, 3] = torch.tensor([0.5, 0.0, 0.8])
+        self.omega = torch.from_numpy(geometry.matrix_to_axis_angle(R)).float()
+        self.fail_on_call = fail_on_call
+        self.calls = 0
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def __getitem__(self, i: int) -> dict:
+        self.calls += 1
+        if self.fail_on_call is not None and self.calls == self.fail_on_call:
+            raise RuntimeError("simulated kill")
+        return {
+            "image": self.images[i],
+            "proprio": self.proprio[i],
+            "action": self.action[i],
+            "action_is_pad": self.pad[i],
+            "tau": self.T[:3, 3].clone(),
+            "omega": self.omega.clone(),
+            "T_base_cam": self.T.clone(),
+            "instruction": INSTRUCTIONS[i % 2],
+            "view_id": 0,
+            "azimuth_deg": 0.0,
+        }
+
+
+def make_policy(seed: int = 0, **overrides) -> CamVLALite:
+    torch.manual_seed(seed)
+    return CamVLALite(PolicyConfig.camvla(**{**TINY, **overrides}))
+
+
+def config(tmp_path, **overrides) -> TrainConfig:
+    base = {
+        "steps": 20,
+        "batch_size": 8,
+        "lr": 3e-3,
+        "weight_decay": 0.0,
+        "warmup_steps": 3,
+        "grad_clip": 1.0,
+        "seed": 7,
+        "device": "cpu",
+        "checkpoint_every": 10,
+        "log_every": 5,
+        "out_dir": str(tmp_path / "run"),
+    }
+    return TrainConfig(**{**base, **overrides})
+
+
+def dataset_loss(policy: CamVLALite, ds: Dataset) -> float:
+    batch = torch.utils.data.default_collate([ds[i] for i in range(len(ds))])
+    policy.eval()
+    with torch.no_grad():
+        loss, _ = policy(batch)
+    policy.train()
+    return float(loss)
+
+
+# --------------------------------------------------------------------------------------------------
+# Schedule and config
+# --------------------------------------------------------------------------------------------------
+
+
+def test_lr_schedule_warmup_peak_and_cosine_decay():
+    cfg = TrainConfig(steps=100, warmup_steps=10, lr=2e-3, out_dir="unused")
+    lrs = np.array([lr_schedule(s, cfg) for s in range(cfg.steps + 1)])
+    warm = lrs[:10]
+    np.testing.assert_allclose(warm, 2e-3 * np.arange(1, 11) / 10)  # linear rise
+    np.testing.assert_allclose(np.diff(warm), 2e-4)
+    assert lrs.max() == pytest.approx(2e-3) and lrs[9] == pytest.approx(2e-3) and lrs[10] == pytest.approx(2e-3)
+    assert np.all(np.diff(lrs[10:]) <= 0)  # monotone decay
+    assert lrs[99] < 1e-6 and lrs[100] == 0.0
+    mid = 10 + 45  # half-way through the decay: half the peak
+    assert lrs[mid] == pytest.approx(1e-3)
+    no_warm = TrainConfig(steps=5, warmup_steps=0, lr=1.0, out_dir="unused")
+    assert lr_schedule(0, no_warm) == 1.0
+    assert lr_schedule(5, TrainConfig(steps=5, warmup_steps=5, lr=1.0, out_dir="unused")) == 1.0
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("steps", 0),
+        ("batch_size", -3),
+        ("batch_size", True),
+        ("lr", 0.0),
+        ("lr", float("nan")),
+        ("weight_decay", -0.1),
+        ("warmup_steps", 1001),
+        ("grad_clip", -1.0),
+        ("seed", 1.5),
+        ("device", "toaster"),
+        ("checkpoint_every", -1),
+        ("log_every", 0),
+        ("eval_every", -2),
+        ("num_workers", -1),
+        ("out_dir", ""),
+    ],
+)
+def test_config_validation_names_field_and_value(field, value):
+    with pytest.raises(ValueError) as info:
+        TrainConfig(**{"steps": 1000, field: value})
+    message = str(info.value)
+    assert f"TrainConfig.{field}" in message and repr(value) in message, message
+
+
+def test_device_auto_resolves():
+    expected = "cuda" if torch.cuda.is_available() else "cpu"
+    assert TrainConfig(device="auto").resolved_device().type == expected
+
+
+# --------------------------------------------------------------------------------------------------
+# Training
+# --------------------------------------------------------------------------------------------------
+
+
+def test_loss_decreases_and_outputs_are_written(tmp_path):
+    ds = SyntheticDemos(32)
+    policy = make_policy()
+    assert np.all(policy.normalization()["action"]["mean"] == 0)
+    cfg = config(tmp_path, steps=60, warmup_steps=5, log_every=10, checkpoint_every=30, eval_every=30)
+    result = train(policy, ds, cfg, valid_dataset=SyntheticDemos(8, seed=1))
+    # Normalisation was set from the data before training, so compare losses under it.
+    fresh = make_policy()
+    fresh.set_normalization(policy.normalization())
+    before = dataset_loss(fresh, ds)
+    after = dataset_loss(policy, ds)
+    assert after < 0.5 * before, (before, after)
+    assert result["steps"] == 60 and result["seconds"] > 0
+    assert math.isfinite(result["train/loss"]) and "valid/loss" in result and "train/lr" in result
+    np.testing.assert_allclose(policy.normalization()["proprio"]["mean"], ds.proprio.mean(0).numpy(), atol=1e-5)
+    out = tmp_path / "run"
+    assert (out / CHECKPOINT_NAME).is_file() and (out / POLICY_NAME).is_file()
+    assert list((out / "tb").glob("events.out.tfevents.*"))
+    loaded = CamVLALite.load(out / POLICY_NAME)
+    for k, v in policy.state_dict().items():
+        assert torch.equal(v, loaded.state_dict()[k]), k
+    assert torch.load(out / CHECKPOINT_NAME, weights_only=True)["step"] == 60
+
+
+def test_existing_checkpoint_without_resume_raises(tmp_path):
+    ds = SyntheticDemos(16)
+    train(make_policy(), ds, config(tmp_path, steps=2, warmup_steps=0, checkpoint_every=0))
+    with pytest.raises(FileExistsError, match=CHECKPOINT_NAME):
+        train(make_policy(), ds, config(tmp_path, steps=2, warmup_steps=0))
+    with pytest.raises(FileNotFoundError, match=CHECKPOINT_NAME):
+        train(
+            make_policy(), ds, config(tmp_path, steps=2, warmup_steps=0, out_dir=str(tmp_path / "empty")), resume=True
+        )
+
+
+def test_resume_after_kill_matches_uninterrupted_run(tmp_path):
+    """Kill at step 15 (the dataset raises while the 15th batch is collated), resume from the
+    step-10 checkpoint: the final parameters equal those of an uninterrupted run of the same seed."""
+    cfg_ref = config(tmp_path, out_dir=str(tmp_path / "reference"))
+    reference = make_policy()
+    train(reference, SyntheticDemos(32), cfg_ref)
+
+    cfg = config(tmp_path, out_dir=str(tmp_path / "killed"))
+    batch = cfg.batch_size
+    killed = make_policy()
+    # Normalisation reads 32 samples first; then step s reads calls 32 + (s-1)*8 + 1 .. 32 + s*8.
+    crashing = SyntheticDemos(32, fail_on_call=32 + 14 * batch + 1)
+    with pytest.raises(RuntimeError, match="simulated kill"):
+        train(killed, crashing, cfg)
+    ckpt = torch.load(tmp_path / "killed" / CHECKPOINT_NAME, weights_only=True)
+    assert ckpt["step"] == 10  # the last interval (steps 11..14) is lost, nothing more
+    assert not (tmp_path / "killed" / POLICY_NAME).exists()
+
+    resumed = make_policy(seed=99)  # a different init: everything must come from the checkpoint
+    result = train(resumed, SyntheticDemos(32), cfg, resume=True)
+    assert result["steps"] == cfg.steps
+    assert torch.load(tmp_path / "killed" / CHECKPOINT_NAME, weights_only=True)["step"] == cfg.steps
+    for (k, a), b in zip(reference.state_dict().items(), resumed.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=1e-6, msg=k)
+
+
+def test_checkpoint_write_failure_keeps_previous_checkpoint(tmp_path, monkeypatch):
+    ds = SyntheticDemos(16)
+    real_save = torch.save
+    calls = []
+
+    def failing_save(obj, f, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            return real_save(obj, f, *args, **kwargs)
+        f.write(b"half a checkpoint")  # a partial write, then the "crash"
+        raise OSError("disk full")
+
+    monkeypatch.setattr(torch, "save", failing_save)
+    cfg = config(tmp_path, steps=10, checkpoint_every=5)
+    with pytest.raises(OSError, match="disk full"):
+        train(make_policy(), ds, cfg)
+    monkeypatch.undo()
+    out = tmp_path / "run"
+    assert sorted(p.name for p in out.iterdir() if p.is_file()) == [CHECKPOINT_NAME]  # no temp file left
+    ckpt = torch.load(out / CHECKPOINT_NAME, weights_only=True)
+    assert ckpt["step"] == 5
+    # ... and it is usable: resuming finishes the run.
+    assert train(make_policy(), ds, cfg, resume=True)["steps"] == 10
