@@ -102,9 +102,7 @@ def test_seeded_resets_reproduce(lift):
     np.testing.assert_array_equal(first["proprio"], second["proprio"])
     assert info_a["view"] == info_b["view"]
     third, _ = randomised.reset(seed=12)
-    cube = lift.unwrapped.rs_env.cube_body_id
     assert not np.array_equal(first["image"], third["image"])
-    assert lift.unwrapped.sim.data.body_xpos[cube] is not None
 
 
 def test_horizon_is_truncation_and_success_can_terminate():

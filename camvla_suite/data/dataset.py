@@ -45,7 +45,7 @@ from torch.utils.data import Dataset
 
 from camvla_suite import geometry
 from camvla_suite.data.demos import demo_names, open_demos
-from camvla_suite.data.render import VIEWS_FORMAT, demos_fingerprint, views_dir
+from camvla_suite.data.render import check_views_file, demos_fingerprint, views_dir
 
 FRAMES = ("base", "camera")
 SPLITS = ("train", "valid", "all")
@@ -147,12 +147,7 @@ class DemoDataset(Dataset):
             candidates = [Path(p) for p in views]
         chosen = []  # (azimuth, path): view ids follow the azimuth
         for path in candidates:
-            with h5py.File(path, "r") as vf:
-                if vf.attrs.get("camvla_format") != VIEWS_FORMAT:
-                    raise ValueError(f"{path} is not a camvla views file")
-                if vf.attrs.get("demos_fingerprint") != fingerprint:
-                    raise ValueError(f"{path} was rendered for other demos than {self.demo_path}; re-render it")
-                azimuth = json.loads(vf.attrs["view"])["azimuth_deg"]
+            azimuth = check_views_file(path, fingerprint)["azimuth_deg"]
             if azimuths is None or any(abs(azimuth - a) < 1e-6 for a in azimuths):
                 chosen.append((azimuth, path))
         if not chosen:

@@ -94,8 +94,9 @@ def render_demo(adapter, demo: h5py.Group, camera_poses: Sequence[tuple[np.ndarr
     images = np.empty((len(states), *adapter.image_size, 3), dtype=np.uint8)
     T_base_cam = np.empty((len(states), 4, 4))
     for t, state in enumerate(states):
-        T_world_cam, fovy = camera_poses[min(t, len(camera_poses) - 1)]
-        adapter.set_camera_pose(T_world_cam, fovy_deg=fovy)
+        if t < len(camera_poses):  # a fixed view moves the camera once; a drift track every step
+            T_world_cam, fovy = camera_poses[t]
+            adapter.set_camera_pose(T_world_cam, fovy_deg=fovy)
         restore(adapter, state, body_pos if t == 0 else None, body_quat if t == 0 else None)
         images[t] = adapter.render_camera(adapter.camera)
         T_base_cam[t] = adapter.T_base_cam()
@@ -159,7 +160,7 @@ def render_views(
                 path = out_dir / f"{view_key(resolved, size, drift, drift_seed, render_quality)}.hdf5"
                 written.append(path)
                 if path.exists() and not overwrite:
-                    _check_views_file(path, fingerprint)
+                    check_views_file(path, fingerprint)
                     continue
                 todo.append((resolved, path))
             total = sum(int(f["data"][n].attrs["num_samples"]) for n in names) * len(todo)
@@ -198,9 +199,11 @@ def render_views(
     return written
 
 
-def _check_views_file(path: Path, fingerprint: str) -> None:
+def check_views_file(path: str | os.PathLike, fingerprint: str) -> dict:
+    """The view (as a dict) of a views file, or ValueError if it is foreign or for other demos."""
     with h5py.File(path, "r") as f:
         if f.attrs.get("camvla_format") != VIEWS_FORMAT:
             raise ValueError(f"{path} is not a camvla views file")
         if f.attrs.get("demos_fingerprint") != fingerprint:
-            raise ValueError(f"{path} was rendered for other demos (the demo file changed); pass overwrite=True")
+            raise ValueError(f"{path} was rendered for other demos (the demo file changed); re-render it")
+        return json.loads(f.attrs["view"])
