@@ -18,13 +18,19 @@ def setup_logging(level: int = logging.INFO) -> None:
 
 
 def write_json(path, obj) -> None:
-    """Write ``obj`` as indented JSON, creating parent folders; logged. A None path does nothing."""
+    """Write ``obj`` as indented JSON, creating parent folders; logged. A None path does nothing.
+
+    Atomic: a temporary sibling is written and renamed over ``path``, so readers never see half a file.
+    """
     import json
+    import os
     from pathlib import Path
 
     if path is None:
         return
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(obj, indent=2))
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2))
+    os.replace(tmp, path)
     logging.getLogger(__name__).info("wrote %s", path)

@@ -549,6 +549,7 @@ class CamVLALite(nn.Module):
             "queued": False,
             "action": out["action"][0].cpu().numpy().astype(np.float32),
             "R_base_cam": out["R_base_cam"][0].cpu().numpy() if "R_base_cam" in out else None,
+            "tau": out["tau"][0].double().cpu().numpy() if "tau" in out else None,
         }
         return self._last_pass
 
@@ -586,6 +587,21 @@ class CamVLALite(nn.Module):
         if self._last_pass is not None and self.config.hand_eye_refresh == "chunk":
             return self._last_pass["R_base_cam"].copy()
         return self._pass_for(obs)["R_base_cam"].copy()
+
+    def predict_T_base_cam(self, obs: Mapping[str, Any]) -> np.ndarray:
+        """Predicted hand-eye ``T_base_cam`` (4, 4) float64, from the same pass as
+        :meth:`predict_hand_eye`; its translation is NaN for a rotation-only head (the evaluation
+        reports translation errors from it).
+
+        Raises:
+            RuntimeError: the policy has no geometric head.
+        """
+        R = self.predict_hand_eye(obs)
+        T = np.eye(4)
+        T[:3, :3] = R
+        tau = self._last_pass["tau"]
+        T[:3, 3] = tau if tau is not None else np.nan
+        return T
 
     # ------------------------------------------------------------------------------------------
     # Sizes

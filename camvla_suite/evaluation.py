@@ -1,0 +1,543 @@
+"""Closed-loop evaluation of a CamVLA-lite policy over a view grid (DESIGN.md "Metrics").
+
+``evaluate(policy_path, spec, EvalConfig(...))`` rolls the policy out for ``episodes`` episodes on
+every view of a grid (by default the paper's 5-deg test grid, each view marked seen/unseen against
+the training interval), in ``workers`` env processes, and returns (and writes) the results:
+
+- per view: success rate, mean episode length, and for a policy with a geometric head the hand-eye
+  rotation error (deg) and translation error (cm) of its prediction against the ground truth,
+  averaged over the episode's steps (the rotation actually used at each step);
+- the mean success over seen and over unseen views;
+- the relative drop per training interval ``[a1, a2]``:
+  ``(max(S_a1, S_a2) - S_unseen) / max(S_a1, S_a2)`` with ``S_unseen`` the mean success of the
+  unseen views strictly inside it (the paper's Table 5), and their average;
+- files in ``out_dir``: ``results.json`` (config, summary, per view, per episode), ``per_view.csv``,
+  ``success_vs_azimuth.png`` (seen views filled, unseen hollow) and ``videos/*.mp4``.
+
+The executed action follows the policy's variant: base-frame actions go straight to the env;
+camera-frame actions go through :class:`wrappers.CameraCentricAction` with the rotation from
+``hand_eye``: ``"policy"`` (the variant's own source: the geometric head's prediction from the
+same forward pass that produced the action, or the ground truth for the dagger variants),
+``"predicted"``, ``"ground_truth"``, or ``"noisy"`` (ground truth turned by ``noise_deg`` about a
+random axis, re-sampled every step). The calibrated-state variants see the proprio in the camera
+frame (:class:`wrappers.CameraFrameProprio`). ``drift=True`` moves the camera during the episode
+(:class:`camvla_suite.views.DriftingCamera`).
+
+Episode ``j`` of every view resets with the same seed ``seed + j`` (disjoint from the demo seeds),
+so views are compared on the same initial object placements.
+
+Example (a tiny run; see ``experiments/evaluate.py`` for the CLI):
+    >>> cfg = EvalConfig(views="test", episodes=2, workers=1)
+    >>> cfg.grid().name, len(cfg.grid())
+    ('test5_vs_train15', 37)
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import logging
+import math
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from camvla_suite import geometry
+from camvla_suite.logs import write_json
+from camvla_suite.views import DriftingCamera, View, ViewGrid
+
+__all__ = ["EVAL_SEED", "EvalConfig", "evaluate", "plot_success_vs_azimuth", "relative_drops", "summarize"]
+
+log = logging.getLogger(__name__)
+
+#: Default first evaluation seed: far from the demo seeds (``spec.seed * 100003 + k``).
+EVAL_SEED = 1_000_000
+HAND_EYE_CHOICES = ("policy", "predicted", "ground_truth", "noisy")
+
+
+@dataclass
+class EvalConfig:
+    """Options of :func:`evaluate`, validated on construction.
+
+    Raises:
+        ValueError: naming the field and the bad value.
+    """
+
+    views: str | Sequence[float] = "test"  # grid name (see ViewGrid.named) or a list of azimuths (deg)
+    train_interval_deg: int = 15  # marks views seen/unseen when `views` is a list of azimuths
+    episodes: int = 10  # episodes per view
+    seed: int = EVAL_SEED  # episode j of every view resets with seed + j
+    hand_eye: str = "policy"  # policy / predicted / ground_truth / noisy (camera-frame variants only)
+    noise_deg: float = 0.0  # rotation noise for hand_eye="noisy", re-sampled every step
+    drift: bool = False  # a hand-held camera that drifts during each episode
+    drift_amplitude_deg: float = 10.0  # azimuth drift amplitude (elevation/roll/radius scale with it)
+    horizon: int | None = None  # None: the demo spec's horizon
+    workers: int = 0  # env processes; 0 = one per CPU core (capped by the number of jobs); 1 = in-process
+    videos: int = 4  # rollout videos to write (episode 0 of views spread over the grid)
+    video_scale: int = 4  # nearest-neighbour upscaling of the video frames
+    pivot: str = "workspace"  # orbit pivot, as for the training views
+    camera: str = "agentview"  # the observing camera, as for the training views
+    render_quality: str = "fast"
+    progress: bool = True
+    out_dir: str | os.PathLike | None = None  # None: write nothing
+
+    def __post_init__(self):
+        if not isinstance(self.views, str):
+            self.views = [float(a) for a in self.views]
+            if not self.views:
+                raise ValueError("EvalConfig.views is an empty list of azimuths")
+        for name, minimum in (("episodes", 1), ("workers", 0), ("videos", 0), ("video_scale", 1)):
+            if int(getattr(self, name)) < minimum:
+                raise ValueError(f"EvalConfig.{name} must be >= {minimum}, got {getattr(self, name)}")
+        if self.hand_eye not in HAND_EYE_CHOICES:
+            raise ValueError(f"EvalConfig.hand_eye must be one of {HAND_EYE_CHOICES}, got {self.hand_eye!r}")
+        if not (math.isfinite(self.noise_deg) and 0.0 <= self.noise_deg <= 180.0):
+            raise ValueError(f"EvalConfig.noise_deg must be in [0, 180], got {self.noise_deg}")
+        if self.noise_deg and self.hand_eye != "noisy":
+            raise ValueError(f"EvalConfig.noise_deg={self.noise_deg} needs hand_eye='noisy', got {self.hand_eye!r}")
+        if self.horizon is not None and int(self.horizon) < 1:
+            raise ValueError(f"EvalConfig.horizon must be >= 1 or None, got {self.horizon}")
+        if not self.drift_amplitude_deg >= 0:
+            raise ValueError(f"EvalConfig.drift_amplitude_deg must be >= 0, got {self.drift_amplitude_deg}")
+        self.grid()  # validates the grid name
+
+    def grid(self) -> ViewGrid:
+        if isinstance(self.views, str):
+            return ViewGrid.named(self.views)
+        seen = {v.azimuth_deg for v in ViewGrid.train(self.train_interval_deg)}
+        return ViewGrid([View(azimuth_deg=a, seen=a in seen) for a in self.views], name="custom")
+
+    def drifting_camera(self) -> DriftingCamera | None:
+        if not self.drift:
+            return None
+        s = self.drift_amplitude_deg / 10.0
+        return DriftingCamera(azimuth_deg=10.0 * s, elevation_deg=3.0 * s, radius=0.03 * s, roll_deg=2.0 * s)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["out_dir"] = None if self.out_dir is None else str(self.out_dir)
+        return d
+
+
+# ----------------------------------------------------------------------------------------------
+# Metrics
+# ----------------------------------------------------------------------------------------------
+def _mean(values) -> float | None:
+    values = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
+    return float(np.mean(values)) if values else None
+
+
+def relative_drops(per_view: Sequence[dict[str, Any]], train_azimuths: Sequence[float]) -> list[dict[str, Any]]:
+    """The paper's relative drop for every interval between adjacent training azimuths.
+
+    Args:
+        per_view: rows with ``azimuth_deg`` and ``success`` (a rate in [0, 1]).
+        train_azimuths: the training grid's azimuths.
+
+    Returns:
+        One row per interval holding evaluated unseen views: ``interval`` ``[a1, a2]``, ``seen``
+        ``max(S_a1, S_a2)``, ``unseen`` (mean over the views inside), ``drop``
+        ``(seen - unseen) / seen`` (None when both neighbours failed every episode: undefined).
+        Intervals whose end views were not evaluated are skipped.
+
+    >>> rows = [{"azimuth_deg": a, "success": s} for a, s in [(0, 1.0), (5, 0.5), (10, 0.7), (15, 0.8)]]
+    >>> r = relative_drops(rows, [0, 15])[0]
+    >>> r["interval"], r["seen"], r["unseen"], round(r["drop"], 3)
+    ([0.0, 15.0], 1.0, 0.6, 0.4)
+    """
+    by_azimuth = {round(float(r["azimuth_deg"]), 6): r["success"] for r in per_view}
+    train = sorted(float(a) for a in train_azimuths)
+    rows = []
+    for a1, a2 in zip(train[:-1], train[1:], strict=True):
+        s1, s2 = by_azimuth.get(round(a1, 6)), by_azimuth.get(round(a2, 6))
+        inside = [s for a, s in by_azimuth.items() if a1 < a < a2]
+        if s1 is None or s2 is None or not inside:
+            continue
+        seen, unseen = max(s1, s2), float(np.mean(inside))
+        rows.append(
+            {
+                "interval": [a1, a2],
+                "seen": seen,
+                "unseen": unseen,
+                "drop": (seen - unseen) / seen if seen > 0 else None,
+            }
+        )
+    return rows
+
+
+def summarize(episodes: Sequence[dict[str, Any]], grid: ViewGrid, train_azimuths: Sequence[float]) -> dict[str, Any]:
+    """Per-view rows and the summary (see the module docstring) from per-episode records."""
+    per_view = []
+    for index, view in enumerate(grid):
+        eps = [e for e in episodes if e["view_index"] == index]
+        if not eps:
+            continue
+        per_view.append(
+            {
+                "view_index": index,
+                "azimuth_deg": float(view.azimuth_deg),
+                "seen": view.seen,
+                "episodes": len(eps),
+                "success": float(np.mean([e["success"] for e in eps])),
+                "length": float(np.mean([e["length"] for e in eps])),
+                "rot_err_deg": _mean(e["rot_err_deg"] for e in eps),
+                "trans_err_cm": _mean(e["trans_err_cm"] for e in eps),
+            }
+        )
+    drops = relative_drops(per_view, train_azimuths)
+    seen_rows = [r for r in per_view if r["seen"]]
+    unseen_rows = [r for r in per_view if r["seen"] is False]
+    summary = {
+        "success_all": _mean(r["success"] for r in per_view),
+        "success_seen": _mean(r["success"] for r in seen_rows),
+        "success_unseen": _mean(r["success"] for r in unseen_rows),
+        "relative_drop_mean": _mean(d["drop"] for d in drops),
+        "rot_err_deg": _mean(r["rot_err_deg"] for r in per_view),
+        "trans_err_cm": _mean(r["trans_err_cm"] for r in per_view),
+        "rot_err_deg_unseen": _mean(r["rot_err_deg"] for r in unseen_rows),
+        "trans_err_cm_unseen": _mean(r["trans_err_cm"] for r in unseen_rows),
+        "views": len(per_view),
+        "views_seen": len(seen_rows),
+        "views_unseen": len(unseen_rows),
+        "episodes": len(episodes),
+    }
+    return {"summary": summary, "per_view": per_view, "relative_drops": drops}
+
+
+# ----------------------------------------------------------------------------------------------
+# Rollouts (one worker = one env + one policy copy)
+# ----------------------------------------------------------------------------------------------
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(policy_path: str, spec_dict: dict, cfg_dict: dict, instruction: str, threads: int) -> None:
+    """Load the policy and build the env of one worker.
+
+    An exception is kept and re-raised by the first episode: raised here, it would make a
+    ``multiprocessing.Pool`` restart the worker forever instead of failing the evaluation.
+    """
+    _WORKER.clear()
+    try:
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        import torch
+
+        from camvla_suite.data.demos import EnvSpec
+        from policies.camvla_lite import CamVLALite
+
+        if threads > 0:
+            torch.set_num_threads(threads)
+        cfg = EvalConfig(**cfg_dict)
+        policy = CamVLALite.load(policy_path).eval()
+        spec = EnvSpec(**spec_dict)
+        if cfg.horizon is not None:
+            spec = dataclasses.replace(spec, horizon=int(cfg.horizon))
+        _WORKER.update(
+            policy=policy,
+            cfg=cfg,
+            env=_make_eval_env(spec, policy, cfg),
+            instruction=instruction,
+            horizon=int(spec.horizon),
+        )
+    except Exception as exc:  # noqa: BLE001 - re-raised in _run_episode
+        _WORKER["error"] = exc
+
+
+def _make_eval_env(spec, policy, cfg: EvalConfig):
+    """adapter -> camera over the grid (drifting optionally) -> [camera-frame proprio] -> [camera actions]."""
+    from wrappers import CameraCentricAction, CameraFrameProprio, RandomizeCameraExtrinsics
+
+    pc = policy.config
+    env = spec.make(
+        camera=cfg.camera, image_size=pc.image_size, render_quality=cfg.render_quality, terminate_on_success=True
+    )
+    env = RandomizeCameraExtrinsics(env, cfg.grid(), pivot=cfg.pivot, drift=cfg.drifting_camera())
+    if pc.state_frame == "camera":
+        env = CameraFrameProprio(env)
+    if pc.action_frame == "camera":
+        source = cfg.hand_eye
+        if source == "policy":
+            source = "predicted" if pc.hand_eye == "predicted" else "ground_truth"
+        if source == "predicted":
+            if policy.geometric_head is None:
+                raise ValueError(f"hand_eye='predicted' but variant {pc.variant!r} has no geometric head")
+            env = CameraCentricAction(env, hand_eye=policy.predict_hand_eye)
+        elif source == "noisy":
+            env = CameraCentricAction(env, hand_eye="noisy", noise_deg=cfg.noise_deg)
+        else:
+            env = CameraCentricAction(env, hand_eye="ground_truth")
+    elif cfg.hand_eye != "policy":
+        raise ValueError(
+            f"hand_eye={cfg.hand_eye!r} needs a camera-frame policy; {pc.variant!r} acts in the base frame"
+        )
+    return env
+
+
+def _hand_eye_errors(policy, obs, info) -> tuple[float, float]:
+    T_pred = policy.predict_T_base_cam(obs)
+    T_gt = np.asarray(info["T_base_cam"], dtype=np.float64)
+    rot = math.degrees(geometry.rotation_angle(T_pred[:3, :3].T @ T_gt[:3, :3]))
+    trans = 100.0 * float(np.linalg.norm(T_pred[:3, 3] - T_gt[:3, 3]))  # NaN for a rotation-only head
+    return rot, trans
+
+
+def _run_episode(job: tuple[int, int, str | None]) -> dict[str, Any]:
+    view_index, episode, video_path = job
+    w = _WORKER
+    if "error" in w:
+        raise RuntimeError(f"evaluation worker failed to start: {w['error']!r}") from w["error"]
+    env, policy, cfg = w["env"], w["policy"], w["cfg"]
+    seed = int(cfg.seed) + episode
+    start = time.perf_counter()
+    obs, info = env.reset(seed=seed, options={"view_index": view_index})
+    policy.reset(w["instruction"])
+    frames = [obs["image"]] if video_path else None
+    rot_errs, trans_errs = [], []
+    success, ret, length = False, 0.0, 0
+    for _ in range(w["horizon"]):
+        action = policy.select_action(obs)
+        if policy.geometric_head is not None:
+            rot, trans = _hand_eye_errors(policy, obs, info)
+            rot_errs.append(rot)
+            trans_errs.append(trans)
+        obs, reward, terminated, truncated, info = env.step(action)
+        ret += float(reward)
+        length += 1
+        if frames is not None:
+            frames.append(obs["image"])
+        if info.get("success", False):
+            success = True
+        if terminated or truncated:
+            break
+    if video_path:
+        _write_video(video_path, frames, cfg.video_scale)
+    return {
+        "view_index": view_index,
+        "azimuth_deg": float(cfg.grid()[view_index].azimuth_deg),  # the base view's, when drifting
+        "episode": episode,
+        "seed": seed,
+        "success": bool(success),
+        "length": length,
+        "return": ret,
+        "rot_err_deg": float(np.mean(rot_errs)) if rot_errs else None,
+        "trans_err_cm": float(np.mean(trans_errs)) if trans_errs and not np.isnan(trans_errs).any() else None,
+        "seconds": time.perf_counter() - start,
+        "video": video_path,
+    }
+
+
+def _write_video(path: str, frames: list[np.ndarray], scale: int) -> None:
+    import imageio.v2 as imageio
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(path).with_name(Path(path).stem + ".tmp.mp4")
+    with imageio.get_writer(tmp, fps=20, macro_block_size=1) as writer:
+        for frame in frames:
+            writer.append_data(np.repeat(np.repeat(frame, scale, axis=0), scale, axis=1))
+    os.replace(tmp, path)
+
+
+def _video_views(grid: ViewGrid, n: int) -> list[int]:
+    """``n`` view indices spread over the grid (ends and middle first)."""
+    if n <= 0:
+        return []
+    return sorted({int(round(i)) for i in np.linspace(0, len(grid) - 1, min(n, len(grid)))})
+
+
+# ----------------------------------------------------------------------------------------------
+# Entry point
+# ----------------------------------------------------------------------------------------------
+def evaluate(
+    policy_path: str | os.PathLike,
+    spec,
+    cfg: EvalConfig,
+    instruction: str | None = None,
+    train_azimuths: Sequence[float] | None = None,
+    label: str | None = None,
+) -> dict[str, Any]:
+    """Evaluate a saved policy on ``cfg``'s view grid (see the module docstring).
+
+    Args:
+        policy_path: a :meth:`policies.camvla_lite.CamVLALite.save` file.
+        spec: the demos' :class:`camvla_suite.data.demos.EnvSpec` (same model, horizon, base yaw).
+        cfg: the options.
+        instruction: the task instruction (default: the task's registered one).
+        train_azimuths: the training views (default: the grid's seen views); defines the intervals.
+        label: the policy's name in the plot (default: its variant).
+
+    Returns:
+        ``{"config", "policy", "summary", "per_view", "relative_drops", "episodes"}``; with
+        ``cfg.out_dir`` also written there (``results.json``, ``per_view.csv``, the plot, videos).
+    """
+    from tqdm.auto import tqdm
+
+    from camvla_suite.experts import INSTRUCTIONS
+    from policies.camvla_lite import CamVLALite
+
+    policy_path = Path(policy_path)
+    policy = CamVLALite.load(policy_path)  # fail here, not in a worker, on a bad file
+    instruction = instruction or INSTRUCTIONS[spec.task]
+    grid = cfg.grid()
+    if train_azimuths is None:
+        train_azimuths = [v.azimuth_deg for v in grid.seen]
+    out_dir = Path(cfg.out_dir) if cfg.out_dir is not None else None
+    video_views = set(_video_views(grid, cfg.videos)) if out_dir is not None else set()
+    jobs = [
+        (
+            vi,
+            ep,
+            str(out_dir / "videos" / f"view{vi:02d}_az{grid[vi].azimuth_deg:+04.0f}_ep{ep}.mp4")
+            if ep == 0 and vi in video_views
+            else None,
+        )
+        for ep in range(cfg.episodes)
+        for vi in range(len(grid))
+    ]
+    workers = cfg.workers or min(os.cpu_count() or 1, len(jobs))
+    spec_dict = dataclasses.asdict(spec)
+    # one torch thread per env process; in-process, torch's default
+    init_args = (str(policy_path), spec_dict, cfg.to_dict(), instruction, 1 if workers > 1 else 0)
+    start = time.perf_counter()
+    episodes: list[dict[str, Any]] = []
+    bar = tqdm(total=len(jobs), desc=f"eval {label or policy.config.variant}", unit="ep", disable=not cfg.progress)
+    if workers <= 1:
+        _init_worker(*init_args)
+        if "error" in _WORKER:
+            raise _WORKER.pop("error")
+        try:
+            for job in jobs:
+                episodes.append(_run_episode(job))
+                bar.update()
+        finally:
+            _WORKER["env"].close()
+            _WORKER.clear()
+    else:
+        ctx = mp.get_context("spawn")  # no forked GL contexts or torch thread pools
+        with ctx.Pool(workers, initializer=_init_worker, initargs=init_args) as pool:
+            for record in pool.imap_unordered(_run_episode, jobs):
+                episodes.append(record)
+                bar.update()
+                bar.set_postfix(success=f"{np.mean([e['success'] for e in episodes]):.2f}")
+    bar.close()
+    episodes.sort(key=lambda e: (e["view_index"], e["episode"]))
+    results = {
+        "config": cfg.to_dict(),
+        "policy": {
+            "path": str(policy_path),
+            "variant": policy.config.variant,
+            "label": label or policy.config.variant,
+            "action_frame": policy.config.action_frame,
+            "state_frame": policy.config.state_frame,
+            "hand_eye_at_execution": _execution_source(policy.config, cfg),
+        },
+        "env": spec_dict,
+        "instruction": instruction,
+        "train_azimuths": [float(a) for a in train_azimuths],
+        "grid": grid.name,
+        **summarize(episodes, grid, train_azimuths),
+        "episodes": episodes,
+        "seconds": time.perf_counter() - start,
+        "workers": workers,
+    }
+    if out_dir is not None:
+        write_results(results, out_dir)
+    return results
+
+
+def _execution_source(pc, cfg: EvalConfig) -> str:
+    if pc.action_frame == "base":
+        return "none"
+    if cfg.hand_eye == "policy":
+        return pc.hand_eye
+    return f"noisy({cfg.noise_deg:g} deg)" if cfg.hand_eye == "noisy" else cfg.hand_eye
+
+
+def write_results(results: dict[str, Any], out_dir: str | os.PathLike) -> None:
+    """``results.json``, ``per_view.csv`` and ``success_vs_azimuth.png`` in ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json(out_dir / "results.json", results)
+    columns = ["view_index", "azimuth_deg", "seen", "episodes", "success", "length", "rot_err_deg", "trans_err_cm"]
+    tmp = out_dir / "per_view.csv.tmp"
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        writer.writeheader()
+        for row in results["per_view"]:
+            writer.writerow({k: row[k] for k in columns})
+    os.replace(tmp, out_dir / "per_view.csv")
+    plot_success_vs_azimuth([results], out_dir / "success_vs_azimuth.png")
+
+
+def plot_success_vs_azimuth(results: Sequence[dict[str, Any]], path: str | os.PathLike, title: str | None = None):
+    """Success rate vs azimuth, one line per evaluated policy; seen views filled, unseen hollow."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for i, res in enumerate(results):
+        rows = res["per_view"]
+        color = f"C{i}"
+        s = res["summary"]
+        name = res["policy"]["label"]
+        unseen = "n/a" if s["success_unseen"] is None else f"{100 * s['success_unseen']:.0f}%"
+        seen_txt = "n/a" if s["success_seen"] is None else f"{100 * s['success_seen']:.0f}%"
+        az = [r["azimuth_deg"] for r in rows]
+        ax.plot(
+            az, [100 * r["success"] for r in rows], "-", color=color, label=f"{name} (seen {seen_txt}, unseen {unseen})"
+        )
+        for seen, marker_face in ((True, color), (False, "white")):
+            sel = [r for r in rows if bool(r["seen"]) == seen]
+            ax.plot(
+                [r["azimuth_deg"] for r in sel],
+                [100 * r["success"] for r in sel],
+                "o",
+                color=color,
+                markerfacecolor=marker_face,
+                markersize=6 if seen else 5,
+            )
+    for a in results[0]["train_azimuths"] if results else []:
+        ax.axvline(a, color="0.9", zorder=0, linewidth=0.8)
+    episodes = results[0]["per_view"][0]["episodes"] if results and results[0]["per_view"] else 0
+    ax.set_xlabel("camera azimuth (deg); filled = seen in training, hollow = unseen")
+    ax.set_ylabel(f"success (%) over {episodes} episodes")
+    ax.set_ylim(-3, 103)
+    ax.set_title(title or f"{results[0]['env']['task'] if results else ''}: success vs camera azimuth")
+    ax.legend(loc="lower center", fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def format_table(results: Sequence[dict[str, Any]]) -> str:
+    """A markdown table: one row per evaluated policy."""
+    lines = [
+        "| policy | hand-eye at execution | success seen | success unseen | relative drop | rot err (deg) | "
+        "trans err (cm) | episodes |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+
+    def pct(x):
+        return "n/a" if x is None else f"{100 * x:.1f}%"
+
+    def num(x, fmt="{:.2f}"):
+        return "n/a" if x is None else fmt.format(x)
+
+    for res in results:
+        s = res["summary"]
+        lines.append(
+            f"| {res['policy']['label']} | {res['policy']['hand_eye_at_execution']} | {pct(s['success_seen'])} | "
+            f"{pct(s['success_unseen'])} | {pct(s['relative_drop_mean'])} | {num(s['rot_err_deg'])} | "
+            f"{num(s['trans_err_cm'])} | {s['episodes']} |"
+        )
+    return "\n".join(lines)

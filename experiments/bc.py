@@ -1,0 +1,259 @@
+"""Behaviour cloning of CamVLA-lite, end to end: demos -> views -> training -> view-grid evaluation.
+
+Usage:
+    python experiments/bc.py env=Lift                       # CamVLA, the default run
+    python experiments/bc.py env=Lift policy=baseline       # the base-frame baseline
+    python experiments/bc.py env=Lift policy.hand_eye=ground_truth    # CamVLA-dagger
+    python experiments/bc.py env=Lift debug=true            # smoke run with tiny sizes
+    python experiments/bc.py env=Lift resume=true           # continue a killed run
+    python experiments/bc.py tasks=[Lift,Stack]             # one multi-task policy
+    torchrun --nproc_per_node=2 experiments/bc.py env=Lift  # data-parallel training
+
+Steps (each skipped when its output already exists):
+1. collect ``data.n_demos`` expert demos per task (``data/<task>_<robot>_n<N>.hdf5``, shared by runs);
+2. render the training views (``data.train_views``) beside them;
+3. train (``<out_root>/<task>_<robot>/<name>/train``: checkpoint.pt, policy.pt, tb/);
+4. evaluate on the 5-deg test grid, seen/unseen against the training interval (``.../eval``:
+   results.json, per_view.csv, success_vs_azimuth.png, videos/);
+5. print the results table and write it to ``.../results.md``; ``run.json`` records everything.
+"""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import logging  # noqa: E402
+import shutil  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import hydra  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+
+log = logging.getLogger("bc")
+CONF = Path(__file__).parent / "conf"
+
+
+def variant_name(policy_cfg: dict) -> str:
+    """The preset a config's frames and hand-eye source match (``policy.hand_eye=ground_truth`` on
+    ``camvla`` is ``camvla_dagger``), else its own ``variant`` label."""
+    from policies.config import PRESETS
+
+    keys = ("action_frame", "state_frame", "hand_eye")
+    for name, preset in PRESETS.items():
+        if all(policy_cfg[k] == preset[k] for k in keys):
+            return name
+    return policy_cfg["variant"]
+
+
+def apply_debug(cfg: DictConfig) -> DictConfig:
+    if cfg.debug:
+        cfg = OmegaConf.merge(cfg, cfg.debug_sizes)
+    return cfg
+
+
+def task_envs(cfg: DictConfig) -> list[DictConfig]:
+    """The env configs of the run: ``env`` alone, or each of ``tasks`` from ``conf/env/<task>.yaml``."""
+    if not cfg.tasks:
+        return [cfg.env]
+    envs = []
+    for task in cfg.tasks:
+        path = CONF / "env" / f"{task}.yaml"
+        if not path.is_file():
+            known = sorted(p.stem for p in (CONF / "env").glob("*.yaml"))
+            raise ValueError(f"tasks: unknown task {task!r}; env configs exist for {known}")
+        envs.append(OmegaConf.load(path))
+    return envs
+
+
+def demo_path(cfg: DictConfig, env: DictConfig) -> Path:
+    """The cached demo file of one task (the configured path, with this task's name and robot)."""
+    path = str(cfg.data.path)
+    if cfg.tasks:
+        path = path.replace(str(cfg.env.task), str(env.task)).replace(str(cfg.env.robot), str(env.robot))
+    return Path(hydra.utils.to_absolute_path(path))
+
+
+def prepare_data(cfg: DictConfig, env: DictConfig) -> tuple[Path, list[Path]]:
+    """Collect (or top up) the demos and render the training views; returns both paths."""
+    from camvla_suite.data.demos import collect_demos
+    from camvla_suite.data.render import render_views
+
+    path = demo_path(cfg, env)
+    report = collect_demos(
+        env.task,
+        cfg.data.n_demos,
+        path,
+        robot=env.robot,
+        seed=cfg.data.seed,
+        base_yaw_deg=env.base_yaw_deg,
+        horizon=env.horizon,
+        noise=cfg.data.noise,
+        resume=path.exists(),
+    )
+    log.info("%s: %d demos (%d new)", path, report.demos_in_file, report.demos_added)
+    views = render_views(path, cfg.data.train_views, image_size=cfg.policy.image_size)
+    return path, views
+
+
+def build_datasets(cfg: DictConfig, data: list[tuple[Path, list[Path]]]):
+    from torch.utils.data import ConcatDataset
+
+    from camvla_suite.data.dataset import DemoDataset
+
+    def make(split):
+        parts = [
+            DemoDataset(
+                path,
+                views,
+                chunk=cfg.policy.chunk,
+                action_frame=cfg.policy.action_frame,
+                state_frame=cfg.policy.state_frame,
+                split=split,
+                in_memory=cfg.data.in_memory,
+            )
+            for path, views in data
+        ]
+        return parts[0] if len(parts) == 1 else ConcatDataset(parts), parts
+
+    (train_ds, parts), (valid_ds, _) = make("train"), make("valid")
+    return train_ds, valid_ds, [p.instruction for p in parts]
+
+
+def train_azimuths(cfg: DictConfig) -> list[float]:
+    from camvla_suite.views import ViewGrid
+
+    return [v.azimuth_deg for v in ViewGrid.named(cfg.data.train_views)]
+
+
+def eval_config(cfg: DictConfig, out_dir: Path):
+    from camvla_suite.evaluation import EvalConfig
+
+    options = OmegaConf.to_container(cfg.eval, resolve=True)
+    if options["views"] is None:
+        name = str(cfg.data.train_views)
+        if not (name.startswith("train") and name[5:].isdigit()):
+            raise ValueError(f"eval.views=null needs data.train_views=trainN, got {name!r}; set eval.views")
+        options["views"] = f"test_vs_train{name[5:]}"
+    else:
+        options.setdefault("train_interval_deg", int(str(cfg.data.train_views)[5:]))
+    return EvalConfig(**options, out_dir=out_dir)
+
+
+def is_rank_zero() -> bool:
+    return int(os.environ.get("RANK", "0")) == 0
+
+
+@hydra.main(config_path="conf", config_name="bc", version_base="1.3")
+def main(cfg: DictConfig) -> dict:
+    from camvla_suite.logs import setup_logging, write_json
+
+    setup_logging()
+    cfg = apply_debug(cfg)
+    policy_dict = OmegaConf.to_container(cfg.policy, resolve=True)
+    variant = variant_name(policy_dict)
+    policy_dict["variant"] = variant
+    name = cfg.name or variant
+    envs = task_envs(cfg)
+    group = envs[0].task if len(envs) == 1 else "+".join(e.task for e in envs)
+    run_dir = Path(hydra.utils.to_absolute_path(cfg.out_root)) / f"{group}_{envs[0].robot}" / name
+    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    if distributed:
+        import torch.distributed as dist
+
+        dist.init_process_group("gloo" if cfg.device == "cpu" or not _cuda() else "nccl")
+    if is_rank_zero():
+        if run_dir.exists() and not cfg.resume:
+            if not cfg.overwrite:
+                raise FileExistsError(
+                    f"{run_dir} exists: pass resume=true to continue (or re-evaluate) it, overwrite=true to "
+                    f"start again, or name=<other> for a new run"
+                )
+            shutil.rmtree(run_dir)
+        data = [prepare_data(cfg, env) for env in envs]
+    if distributed:
+        dist.barrier()  # rank 0 has collected and rendered
+        if not is_rank_zero():
+            data = [(demo_path(cfg, env), _rendered(cfg, env)) for env in envs]
+    return _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, write_json)
+
+
+def _cuda() -> bool:
+    import torch
+
+    return torch.cuda.is_available()
+
+
+def _rendered(cfg, env):
+    from camvla_suite.data.render import render_views
+
+    return render_views(demo_path(cfg, env), cfg.data.train_views, image_size=cfg.policy.image_size, progress=False)
+
+
+def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, write_json) -> dict:
+    from camvla_suite.data.demos import open_demos, read_spec
+    from camvla_suite.evaluation import evaluate, format_table, plot_success_vs_azimuth
+    from policies import CamVLALite, PolicyConfig, TrainConfig, train
+    from policies.training import CHECKPOINT_NAME, POLICY_NAME
+
+    train_ds, valid_ds, instructions = build_datasets(cfg, data)
+    policy_cfg = PolicyConfig(**{**policy_dict, "instructions": tuple(dict.fromkeys(instructions))})
+    policy = CamVLALite(policy_cfg)
+    train_cfg = TrainConfig(
+        **OmegaConf.to_container(cfg.train, resolve=True), seed=cfg.seed, device=cfg.device, out_dir=run_dir / "train"
+    )
+    resume = bool(cfg.resume) and (run_dir / "train" / CHECKPOINT_NAME).is_file()
+    log.info(
+        "%s: %d train / %d valid samples, %s params, %d steps",
+        name,
+        len(train_ds),
+        len(valid_ds),
+        f"{policy.parameter_counts()['total']:,}",
+        train_cfg.steps,
+    )
+    train_metrics = train(policy, train_ds, train_cfg, valid_dataset=valid_ds, resume=resume)
+    if not is_rank_zero():
+        return {}
+    policy_path = run_dir / "train" / POLICY_NAME
+    results = []
+    for env, (path, _), instruction in zip(envs, data, instructions, strict=True):
+        with open_demos(path) as f:
+            spec = read_spec(f)
+        out = run_dir / "eval" if len(envs) == 1 else run_dir / "eval" / env.task
+        results.append(
+            evaluate(
+                policy_path,
+                spec,
+                eval_config(cfg, out),
+                instruction=instruction,
+                train_azimuths=train_azimuths(cfg),
+                label=f"{name} ({env.task})" if len(envs) > 1 else name,
+            )
+        )
+    if len(results) > 1:
+        plot_success_vs_azimuth(results, run_dir / "eval" / "success_vs_azimuth.png")
+    table = format_table(results)
+    header = (
+        f"{' + '.join(e.task for e in envs)} / {envs[0].robot}: {cfg.data.n_demos} demos x "
+        f"{len(data[0][1])} views ({cfg.data.train_views}), {train_cfg.steps} steps of batch {train_cfg.batch_size}; "
+        f"{results[0]['summary']['views']} test views x {cfg.eval.episodes} episodes"
+    )
+    (run_dir / "results.md").write_text(f"{header}\n\n{table}\n")
+    write_json(
+        run_dir / "run.json",
+        {
+            "name": name,
+            "config": OmegaConf.to_container(cfg, resolve=True),
+            "policy": policy_cfg.to_dict(),
+            "demos": [str(p) for p, _ in data],
+            "views": [[str(v) for v in views] for _, views in data],
+            "train_azimuths": train_azimuths(cfg),
+            "train": train_metrics,
+            "summary": {r["policy"]["label"]: r["summary"] for r in results},
+        },
+    )
+    print(f"\n{header}\n\n{table}\n\nrun folder: {run_dir}")
+    return {"run_dir": str(run_dir), "results": results}
+
+
+if __name__ == "__main__":
+    main()
