@@ -14,6 +14,34 @@ smaller than one batch). A resumed run therefore starts exactly at the batch the
 would have drawn next, and with the restored RNG states (augmentation and the flow head draw from
 torch's global generator) it reproduces the uninterrupted run's parameters on the same device.
 
+Multi-process data parallel (DDP). Launch the same script once per GPU with ``torchrun``::
+
+    torchrun --nproc_per_node=2 experiments/bc.py ...          # one machine, two GPUs (or CPU processes)
+
+When ``WORLD_SIZE > 1`` (torchrun sets ``RANK``, ``LOCAL_RANK``, ``WORLD_SIZE``, ``MASTER_ADDR``,
+``MASTER_PORT``), :func:`train` initialises ``torch.distributed`` unless the caller already has
+(``nccl`` on CUDA, ``gloo`` on CPU), trains on ``cuda:LOCAL_RANK`` for ``device="auto"`` / ``"cuda"``,
+and wraps the policy in ``DistributedDataParallel``, which averages the gradients over the ranks.
+``batch_size`` stays the *global* batch: the seeded sampler above draws the same global batch of a
+step on every rank and rank ``r`` takes its ``r``-th contiguous ``batch_size // world_size`` share,
+so the batch order is still a function of the step. Every rank computes the same normalisation from
+the data (and DDP broadcasts rank 0's parameters and buffers at the start); the logged ``train/*``
+and ``valid/*`` metrics are means over all ranks. Rank ``r`` seeds its RNG streams with ``seed + r``
+(distinct augmentation and flow noise per rank); a checkpoint stores every rank's RNG state, so a
+resume with the same world size is exact too. Only rank 0 writes ``checkpoint.pt``, ``policy.pt``,
+TensorBoard and the progress bar; the other ranks wait at a barrier until a file is complete, and
+every rank restores from it (``out_dir`` must be a folder all ranks see). An explicit device such as
+``"cuda:1"`` is used as given on every rank. A process group that :func:`train` created is destroyed
+when it returns (left to the process's exit after an exception, when a peer may still be blocked in a
+collective); to call :func:`train` more than once in one process, initialise the group yourself:
+re-initialising on torchrun's store after a destroy can hang (pytorch/pytorch#55967).
+
+The ranks' averaged gradient equals the single-process gradient of the global batch (up to float
+rounding) when each rank's loss is a plain mean over its samples. The masked action MSE divides by
+the valid (unpadded) steps *of the rank's share*, so with padded chunks the samples are weighted
+slightly differently from one process; without augmentation and padding the runs agree (see
+``tests/test_ddp.py``).
+
 Example:
     >>> cfg = TrainConfig(steps=100, warmup_steps=10, lr=1e-3, out_dir="outputs/run")
     >>> round(lr_schedule(9, cfg), 6), lr_schedule(100, cfg)
@@ -34,7 +62,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch import distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, Dataset, Sampler, Subset
 from tqdm.auto import tqdm
 
 from policies.camvla_lite import CamVLALite, atomic_torch_save, compute_normalization
@@ -60,7 +90,7 @@ class TrainConfig:
     """
 
     steps: int = 10_000  # optimizer steps in total (a resumed run stops at the same total)
-    batch_size: int = 64  # samples per step
+    batch_size: int = 64  # samples per step, over all DDP ranks together (divisible by the world size)
     lr: float = 1e-4  # peak learning rate, reached at the end of the warm-up
     weight_decay: float = 1e-4  # AdamW decoupled weight decay
     warmup_steps: int = 500  # linear warm-up steps (then cosine decay to 0 at `steps`); <= steps
@@ -137,21 +167,29 @@ def lr_schedule(step: int, cfg: TrainConfig) -> float:
 
 
 class _StepBatchSampler(Sampler[list[int]]):
-    """Endless batches of indices whose order depends only on (seed, step): see the module docstring."""
+    """Endless batches of indices whose order depends only on (seed, step): see the module docstring.
 
-    def __init__(self, n: int, batch_size: int, seed: int, start_step: int = 0):
+    With ``world_size > 1`` it yields rank ``rank``'s contiguous share of each global batch.
+    """
+
+    def __init__(self, n: int, batch_size: int, seed: int, start_step: int = 0, rank: int = 0, world_size: int = 1):
         if n < 1:
             raise ValueError("the training dataset is empty")
         self.n, self.seed, self.start_step = n, seed, start_step
         self.batch_size = min(batch_size, n)
         self.batches_per_epoch = n // self.batch_size
+        if self.batch_size % world_size:
+            raise ValueError(f"global batch size {self.batch_size} is not divisible by the world size {world_size}")
+        self.rank, self.world_size = rank, world_size
+        self.share = self.batch_size // world_size
 
     def __iter__(self) -> Iterator[list[int]]:
         epoch, offset = divmod(self.start_step, self.batches_per_epoch)
         while True:
             perm = torch.randperm(self.n, generator=torch.Generator().manual_seed(self.seed + epoch)).tolist()
             for b in range(offset, self.batches_per_epoch):
-                yield perm[b * self.batch_size : (b + 1) * self.batch_size]
+                start = b * self.batch_size + self.rank * self.share
+                yield perm[start : start + self.share]
             epoch, offset = epoch + 1, 0
 
 
@@ -175,6 +213,73 @@ def _normalization_from(dataset: Dataset, seed: int) -> dict[str, dict[str, np.n
 def _has_default_normalization(policy: CamVLALite) -> bool:
     stats = policy.normalization()
     return all(np.all(stats[key]["mean"] == 0) and np.all(stats[key]["std"] == 1) for key in ("action", "proprio"))
+
+
+# --------------------------------------------------------------------------------------------------
+# Distributed data parallel
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Ranks:
+    """Where this process stands in the process group (one process: rank 0 of 1)."""
+
+    rank: int = 0
+    world_size: int = 1
+    created: bool = False  # train() initialised the process group, so it destroys it at the end
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    @property
+    def distributed(self) -> bool:
+        return self.world_size > 1
+
+
+def _distributed_setup(cfg: TrainConfig, n_data: int) -> tuple[_Ranks, torch.device]:
+    """Join (or initialise from torchrun's environment) the process group; pick this rank's device.
+
+    Raises:
+        ValueError: the global batch does not split evenly over the ranks, or the dataset is smaller
+            than one global batch.
+    """
+    initialised = dist.is_available() and dist.is_initialized()
+    if initialised:
+        rank, world_size = dist.get_rank(), dist.get_world_size()
+    else:
+        rank, world_size = int(os.environ.get("RANK", "0")), int(os.environ.get("WORLD_SIZE", "1"))
+    if world_size <= 1:
+        return _Ranks(), cfg.resolved_device()
+    if not dist.is_available():
+        raise RuntimeError(f"WORLD_SIZE={world_size} but this PyTorch build has no torch.distributed")
+    if cfg.batch_size % world_size:
+        raise ValueError(
+            f"TrainConfig.batch_size={cfg.batch_size} is the global batch and must be divisible by the "
+            f"world size {world_size}"
+        )
+    if n_data < cfg.batch_size:
+        raise ValueError(f"the training dataset ({n_data} samples) is smaller than one global batch ({cfg.batch_size})")
+    device = cfg.resolved_device()
+    if cfg.device in ("auto", "cuda") and torch.cuda.is_available():
+        local_rank = int(os.environ.get("LOCAL_RANK", rank % torch.cuda.device_count()))
+        device = torch.device("cuda", local_rank)
+    if device.type == "cuda":
+        torch.cuda.set_device(device)  # NCCL and the object collectives use the current device
+    if not initialised:
+        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+    return _Ranks(rank, world_size, created=not initialised), device
+
+
+def _barrier(device: torch.device) -> None:
+    dist.barrier(device_ids=[device.index]) if device.type == "cuda" else dist.barrier()
+
+
+def _mean_over_ranks(metrics: dict[str, float], device: torch.device, world_size: int) -> dict[str, float]:
+    """Every rank's float metrics averaged over the ranks (the same keys on every rank)."""
+    values = torch.tensor([metrics[k] for k in metrics], dtype=torch.float64, device=device)
+    dist.all_reduce(values)
+    return dict(zip(metrics, (values / world_size).tolist(), strict=True))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -217,7 +322,11 @@ def _set_rng_state(state: Mapping[str, Any]) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-def _checkpoint(policy, optimizer, scheduler, step: int, cfg: TrainConfig, n_data: int) -> dict[str, Any]:
+def _checkpoint(
+    policy, optimizer, scheduler, step: int, cfg: TrainConfig, n_data: int, rng_per_rank: list | None = None
+) -> dict[str, Any]:
+    """The training state; ``rng_per_rank``: every rank's RNG state under DDP (``rng`` is rank 0's)."""
+    extra = {} if rng_per_rank is None else {"rng_per_rank": rng_per_rank}
     return {
         "format": TRAIN_CHECKPOINT_FORMAT,
         "step": step,
@@ -230,27 +339,40 @@ def _checkpoint(policy, optimizer, scheduler, step: int, cfg: TrainConfig, n_dat
         "seed": cfg.seed,
         "batch_size": cfg.batch_size,
         "dataset_len": n_data,
+        "world_size": 1 if rng_per_rank is None else len(rng_per_rank),
+        **extra,
     }
 
 
-def _restore(path: Path, policy, optimizer, scheduler, cfg: TrainConfig, n_data: int) -> int:
-    """Load ``path`` into the objects; returns the step it was written at."""
+def _restore(path: Path, policy, optimizer, scheduler, cfg: TrainConfig, n_data: int, ranks: _Ranks) -> int:
+    """Load ``path`` into the objects; returns the step it was written at.
+
+    Each rank restores its own RNG state when the world size is the one the checkpoint was written
+    with; otherwise rank 0 restores rank 0's and the other ranks keep their fresh ``seed + rank`` streams.
+    """
     ckpt = torch.load(path, map_location="cpu", weights_only=True)
     if not isinstance(ckpt, dict) or ckpt.get("format") != TRAIN_CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not a training checkpoint (format {TRAIN_CHECKPOINT_FORMAT!r})")
     if ckpt["policy_config"] != policy.config.to_dict():
         raise ValueError(f"{path} was written for another policy config; resume with the same PolicyConfig")
-    for key, now in (("seed", cfg.seed), ("batch_size", cfg.batch_size), ("dataset_len", n_data)):
-        if ckpt[key] != now:
-            logger.warning(
-                "resuming %s with %s=%r (checkpoint: %r): not an exact continuation", path, key, now, ckpt[key]
-            )
+    saved_world = ckpt.get("world_size", 1)  # absent from single-process checkpoints of earlier versions
+    for key, then, now in (
+        ("seed", ckpt["seed"], cfg.seed),
+        ("batch_size", ckpt["batch_size"], cfg.batch_size),
+        ("dataset_len", ckpt["dataset_len"], n_data),
+        ("world_size", saved_world, ranks.world_size),
+    ):
+        if then != now and ranks.main:
+            logger.warning("resuming %s with %s=%r (checkpoint: %r): not an exact continuation", path, key, now, then)
     policy.load_state_dict(ckpt["model"])
     if policy.language.kind == "minilm":
         policy.language.cache.update(type(policy.language).cache_from_state(ckpt["instruction_cache"]))
     optimizer.load_state_dict(ckpt["optimizer"])
     scheduler.load_state_dict(ckpt["scheduler"])
-    _set_rng_state(ckpt["rng"])
+    if saved_world == ranks.world_size and ranks.distributed:
+        _set_rng_state(ckpt["rng_per_rank"][ranks.rank])
+    elif ranks.main:
+        _set_rng_state(ckpt["rng"])
     return int(ckpt["step"])
 
 
@@ -266,8 +388,9 @@ def _seed_everything(seed: int) -> None:
 
 
 @torch.no_grad()
-def _evaluate(policy: CamVLALite, loader: DataLoader, seed: int) -> dict[str, float]:
-    """Mean validation metrics (sample-weighted); the training RNG streams are left untouched."""
+def _evaluate(policy: CamVLALite, loader: DataLoader, seed: int, ranks: _Ranks) -> dict[str, float]:
+    """Mean validation metrics (sample-weighted, over all ranks' shares); the training RNG streams are
+    left untouched."""
     was_training = policy.training
     policy.eval()
     sums: dict[str, float] = {}
@@ -282,6 +405,14 @@ def _evaluate(policy: CamVLALite, loader: DataLoader, seed: int) -> dict[str, fl
                 sums[k] = sums.get(k, 0.0) + v * b
             count += b
     policy.train(was_training)
+    if ranks.distributed:  # a rank's share may be empty, so gather (sums, count) rather than reduce tensors
+        shares: list[Any] = [None] * ranks.world_size
+        dist.all_gather_object(shares, (sums, count))
+        sums, count = {}, 0
+        for rank_sums, rank_count in shares:
+            for k, v in rank_sums.items():
+                sums[k] = sums.get(k, 0.0) + v
+            count += rank_count
     return {k: v / max(count, 1) for k, v in sums.items()}
 
 
@@ -294,6 +425,9 @@ def train(
 ) -> dict[str, float]:
     """Behaviour-cloning training of ``policy`` on ``train_dataset`` (see the module docstring).
 
+    Under ``torchrun`` (``WORLD_SIZE > 1``) or inside an initialised process group every rank calls
+    this with the same arguments; ``cfg.batch_size`` is the global batch, split evenly over the ranks.
+
     Args:
         policy: the policy, trained in place; its normalisation is computed from ``train_dataset``
             first when it still has the defaults (zero mean, unit std).
@@ -304,12 +438,14 @@ def train(
 
     Returns:
         ``train/loss`` (mean over the last log interval), the other ``train/*`` metrics of that
-        interval, ``valid/*`` of the last evaluation, ``steps`` (total reached), ``seconds`` (this
-        call's wall time).
+        interval, ``valid/*`` of the last evaluation (all means over the ranks, the same on every
+        rank), ``steps`` (total reached), ``seconds`` (this call's wall time).
 
     Raises:
         FileExistsError: ``resume=False`` and ``out_dir/checkpoint.pt`` exists.
         FileNotFoundError: ``resume=True`` and there is no checkpoint.
+        ValueError: under DDP, ``cfg.batch_size`` is not divisible by the world size or larger than
+            the dataset.
     """
     from torch.utils.tensorboard import SummaryWriter  # slow import: only when training
 
@@ -318,18 +454,22 @@ def train(
     start_time = time.perf_counter()
     out_dir = Path(cfg.out_dir)
     ckpt_path = out_dir / CHECKPOINT_NAME
+    # Every rank checks before the first collective, so none can see a checkpoint written by this run.
     if resume and not ckpt_path.is_file():
         raise FileNotFoundError(f"resume=True but there is no checkpoint at {ckpt_path}")
     if not resume and ckpt_path.exists():
         raise FileExistsError(f"{ckpt_path} exists: pass resume=True to continue that run, or use another out_dir")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    device = cfg.resolved_device()
     n_data = len(train_dataset)
+    ranks, device = _distributed_setup(cfg, n_data)
+    main = ranks.main
+    if main:
+        out_dir.mkdir(parents=True, exist_ok=True)
 
-    _seed_everything(cfg.seed)
+    _seed_everything(cfg.seed + ranks.rank)  # distinct augmentation / flow-noise streams per rank
     if not resume and _has_default_normalization(policy):
-        logger.info("computing normalisation from %d training samples", min(n_data, NORM_MAX_SAMPLES))
-        policy.set_normalization(_normalization_from(train_dataset, cfg.seed))
+        if main:
+            logger.info("computing normalisation from %d training samples", min(n_data, NORM_MAX_SAMPLES))
+        policy.set_normalization(_normalization_from(train_dataset, cfg.seed))  # a function of the data
     policy.to(device)
     policy.train()
     optimizer = torch.optim.AdamW(
@@ -338,39 +478,55 @@ def train(
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_schedule(s, cfg) / cfg.lr)
     step = 0
     if resume:
-        step = _restore(ckpt_path, policy, optimizer, scheduler, cfg, n_data)
-        logger.info("resumed %s at step %d", ckpt_path, step)
+        step = _restore(ckpt_path, policy, optimizer, scheduler, cfg, n_data, ranks)
+        if main:
+            logger.info("resumed %s at step %d", ckpt_path, step)
+    model: torch.nn.Module = policy
+    if ranks.distributed:
+        # Broadcasts rank 0's parameters and buffers (the normalisation included) to every rank.
+        model = DistributedDataParallel(policy, device_ids=[device.index] if device.type == "cuda" else None)
+        logger.debug("rank %d/%d training on %s", ranks.rank, ranks.world_size, device)
 
     pin = device.type == "cuda"
     loader = DataLoader(
         train_dataset,
-        batch_sampler=_StepBatchSampler(n_data, cfg.batch_size, cfg.seed, start_step=step),
+        batch_sampler=_StepBatchSampler(
+            n_data, cfg.batch_size, cfg.seed, start_step=step, rank=ranks.rank, world_size=ranks.world_size
+        ),
         num_workers=cfg.num_workers,
         pin_memory=pin,
-        generator=torch.Generator().manual_seed(cfg.seed),  # worker seeds
+        generator=torch.Generator().manual_seed(cfg.seed + ranks.rank),  # worker seeds
         persistent_workers=False,
     )
     valid_loader = None
     if valid_dataset is not None and cfg.eval_every > 0:
+        if ranks.distributed:  # each rank evaluates every world_size-th sample
+            valid_dataset = Subset(valid_dataset, range(ranks.rank, len(valid_dataset), ranks.world_size))
         valid_loader = DataLoader(
-            valid_dataset, batch_size=cfg.batch_size, shuffle=False, num_workers=cfg.num_workers, pin_memory=pin
+            valid_dataset,
+            batch_size=cfg.batch_size // ranks.world_size,
+            shuffle=False,
+            num_workers=cfg.num_workers,
+            pin_memory=pin,
         )
 
-    writer = SummaryWriter(log_dir=str(out_dir / "tb"), purge_step=step if resume else None)
+    writer = SummaryWriter(log_dir=str(out_dir / "tb"), purge_step=step if resume else None) if main else None
     sums: dict[str, float] = {}
     n_sum = 0
     last_train: dict[str, float] = {}
     last_valid: dict[str, float] = {}
     batches = iter(loader)
-    bar = tqdm(total=cfg.steps, initial=step, desc="train", dynamic_ncols=True, disable=None)
+    bar = tqdm(total=cfg.steps, initial=step, desc="train", dynamic_ncols=True, disable=None if main else True)
     try:
         while step < cfg.steps:
             batch = next(batches)
-            loss, metrics = policy(batch, prefix="train")
+            loss, metrics = model(batch, prefix="train")
+            if ranks.distributed:  # before the check, so that every rank raises together
+                metrics = _mean_over_ranks(metrics, device, ranks.world_size)
             if not math.isfinite(metrics["train/loss"]):
                 raise FloatingPointError(f"non-finite training loss {metrics['train/loss']} at step {step}")
             optimizer.zero_grad(set_to_none=True)
-            loss.backward()
+            loss.backward()  # under DDP the gradients arrive averaged over the ranks
             params = [p for group in optimizer.param_groups for p in group["params"]]
             if cfg.grad_clip > 0:
                 grad_norm = float(torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip))
@@ -388,27 +544,45 @@ def train(
 
             if step % cfg.log_every == 0 or step == cfg.steps:
                 last_train = {k: v / n_sum for k, v in sums.items()}
-                for k, v in last_train.items():
-                    writer.add_scalar(k, v, step)
-                bar.set_postfix(loss=f"{last_train['train/loss']:.4f}", lr=f"{last_train['train/lr']:.2e}")
-                logger.info(
-                    "step %d/%d loss %.5f lr %.3e", step, cfg.steps, last_train["train/loss"], metrics["train/lr"]
-                )
+                if main:
+                    for k, v in last_train.items():
+                        writer.add_scalar(k, v, step)
+                    bar.set_postfix(loss=f"{last_train['train/loss']:.4f}", lr=f"{last_train['train/lr']:.2e}")
+                    logger.info(
+                        "step %d/%d loss %.5f lr %.3e", step, cfg.steps, last_train["train/loss"], metrics["train/lr"]
+                    )
                 sums, n_sum = {}, 0
             if valid_loader is not None and (step % cfg.eval_every == 0 or step == cfg.steps):
-                last_valid = _evaluate(policy, valid_loader, cfg.seed)
-                for k, v in last_valid.items():
-                    writer.add_scalar(k, v, step)
-                logger.info("step %d valid loss %.5f", step, last_valid.get("valid/loss", float("nan")))
+                last_valid = _evaluate(policy, valid_loader, cfg.seed, ranks)
+                if main:
+                    for k, v in last_valid.items():
+                        writer.add_scalar(k, v, step)
+                    logger.info("step %d valid loss %.5f", step, last_valid.get("valid/loss", float("nan")))
             if (cfg.checkpoint_every > 0 and step % cfg.checkpoint_every == 0) or step == cfg.steps:
-                atomic_torch_save(_checkpoint(policy, optimizer, scheduler, step, cfg, n_data), ckpt_path)
-                logger.info("checkpoint at step %d: %s", step, ckpt_path)
+                rng_per_rank = None
+                if ranks.distributed:
+                    rng_per_rank = [None] * ranks.world_size
+                    dist.all_gather_object(rng_per_rank, _rng_state())
+                if main:
+                    atomic_torch_save(
+                        _checkpoint(policy, optimizer, scheduler, step, cfg, n_data, rng_per_rank), ckpt_path
+                    )
+                    logger.info("checkpoint at step %d: %s", step, ckpt_path)
+                if ranks.distributed:
+                    _barrier(device)  # nobody goes on (and may read it) before the file is complete
     finally:
         bar.close()
-        writer.close()
+        if writer is not None:
+            writer.close()
         del batches  # shuts worker processes down
 
-    policy.save(out_dir / POLICY_NAME)
+    if main:
+        policy.save(out_dir / POLICY_NAME)
+    if ranks.distributed:
+        _barrier(device)
+        if ranks.created:
+            dist.destroy_process_group()
     seconds = time.perf_counter() - start_time
-    logger.info("trained to step %d in %.1f s; policy saved to %s", step, seconds, out_dir / POLICY_NAME)
+    if main:
+        logger.info("trained to step %d in %.1f s; policy saved to %s", step, seconds, out_dir / POLICY_NAME)
     return {**last_train, **last_valid, "steps": step, "seconds": seconds}

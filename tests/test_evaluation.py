@@ -1,0 +1,209 @@
+"""View-grid evaluation: the metrics on hand-made numbers, and real rollouts of tiny saved policies."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from camvla_suite import geometry
+from camvla_suite.data.demos import EnvSpec
+from camvla_suite.evaluation import (
+    EvalConfig,
+    _init_worker,
+    _make_eval_env,
+    evaluate,
+    format_table,
+    relative_drops,
+    summarize,
+)
+from camvla_suite.views import ViewGrid
+from policies import CamVLALite, PolicyConfig
+
+TINY = {
+    "language": "learned",
+    "instructions": ("lift the red cube",),
+    "image_size": 32,
+    "encoder_channels": (8, 8),
+    "num_keypoints": 4,
+    "hidden": (32,),
+    "head_hidden": (32,),
+    "geo_hidden": 16,
+    "chunk": 4,
+    "n_action_steps": 2,
+}
+
+
+# ----------------------------------------------------------------------------------------------
+# Metrics
+# ----------------------------------------------------------------------------------------------
+def test_relative_drop_matches_the_papers_definition():
+    rows = [
+        {"azimuth_deg": a, "success": s}
+        for a, s in [(-15, 0.4), (-10, 0.2), (-5, 0.4), (0, 0.8), (5, 0.8), (10, 1.0), (15, 0.6)]
+    ]
+    drops = relative_drops(rows, [-15, 0, 15])
+    assert [d["interval"] for d in drops] == [[-15.0, 0.0], [0.0, 15.0]]
+    left, right = drops
+    assert left["seen"] == 0.8 and math.isclose(left["unseen"], 0.3)
+    assert math.isclose(left["drop"], (0.8 - 0.3) / 0.8)
+    assert math.isclose(right["unseen"], 0.9) and math.isclose(right["drop"], (0.8 - 0.9) / 0.8)  # negative: better
+
+
+def test_relative_drop_is_undefined_when_both_neighbours_fail_and_skips_unevaluated_intervals():
+    rows = [{"azimuth_deg": a, "success": s} for a, s in [(0, 0.0), (5, 0.0), (15, 0.0)]]
+    assert relative_drops(rows, [0, 15])[0]["drop"] is None
+    assert relative_drops(rows, [0, 15, 30]) == relative_drops(rows, [0, 15])  # [15, 30] has no views
+
+
+def test_summary_averages_views_not_episodes():
+    grid = ViewGrid.test(train_interval_deg=45, step_deg=15)  # -90..90: seen at 0, +-45, +-90
+    episodes = []
+    for vi, view in enumerate(grid):
+        n = 4 if view.azimuth_deg == 0 else 2  # unequal episode counts must not weight the means
+        for ep in range(n):
+            ok = view.seen and ep == 0
+            episodes.append({"view_index": vi, "success": ok, "length": 10, "rot_err_deg": 2.0, "trans_err_cm": None})
+    out = summarize(episodes, grid, [v.azimuth_deg for v in grid.seen])
+    s = out["summary"]
+    # seen views: 0 deg succeeds 1/4, the other four seen views 1/2
+    assert math.isclose(s["success_seen"], (0.25 + 4 * 0.5) / 5)
+    assert s["success_unseen"] == 0.0 and s["views_unseen"] == 8
+    assert s["rot_err_deg"] == 2.0 and s["trans_err_cm"] is None
+    assert len(out["relative_drops"]) == 4 and all(d["drop"] == 1.0 for d in out["relative_drops"])
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"episodes": 0}, "episodes"),
+        ({"hand_eye": "oracle"}, "hand_eye"),
+        ({"noise_deg": 5.0}, "noise_deg=5.0 needs hand_eye='noisy'"),
+        ({"hand_eye": "noisy", "noise_deg": -1.0}, "noise_deg"),
+        ({"views": "test17"}, "unknown view grid 'test17'"),
+        ({"views": []}, "empty"),
+        ({"horizon": 0}, "horizon"),
+    ],
+)
+def test_eval_config_names_the_bad_value(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        EvalConfig(**kwargs)
+
+
+def test_azimuth_list_is_marked_against_the_training_interval():
+    grid = EvalConfig(views=[0, 10, 30, 45], train_interval_deg=15).grid()
+    assert [v.seen for v in grid] == [True, False, True, True]
+
+
+# ----------------------------------------------------------------------------------------------
+# Rollouts (robosuite)
+# ----------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("policies")
+    paths = {}
+    for name in ("baseline", "camvla", "camvla_star"):
+        paths[name] = CamVLALite(PolicyConfig.preset(name, **TINY)).save(folder / f"{name}.pt")
+    return paths
+
+
+@pytest.mark.robosuite
+def test_evaluate_in_two_workers_writes_every_artifact(saved, tmp_path):
+    cfg = EvalConfig(views=[0, 5, 15], episodes=2, horizon=6, workers=2, videos=1, out_dir=tmp_path, progress=False)
+    res = evaluate(saved["camvla"], EnvSpec("Lift", horizon=150), cfg)
+    assert res["workers"] == 2
+    assert [(e["view_index"], e["episode"]) for e in res["episodes"]] == [(v, e) for v in range(3) for e in range(2)]
+    # the same seed for episode j of every view: views are compared on the same placements
+    assert {e["seed"] for e in res["episodes"] if e["episode"] == 1} == {cfg.seed + 1}
+    assert all(e["length"] == 6 for e in res["episodes"])
+    assert res["policy"]["hand_eye_at_execution"] == "predicted"
+    # an untrained head: errors are large but finite, in degrees and centimetres
+    assert all(0 <= r["rot_err_deg"] <= 180 and r["trans_err_cm"] > 0 for r in res["per_view"])
+    assert [r["seen"] for r in res["per_view"]] == [True, False, True]
+    saved_json = json.loads((tmp_path / "results.json").read_text())
+    assert saved_json["summary"] == res["summary"]
+    assert (tmp_path / "per_view.csv").read_text().count("\n") == 4
+    assert (tmp_path / "success_vs_azimuth.png").stat().st_size > 10_000
+    videos = list((tmp_path / "videos").glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 1000
+    assert "| camvla | predicted |" in format_table([res])
+
+
+@pytest.mark.robosuite
+def test_worker_that_cannot_start_fails_the_evaluation(saved, tmp_path):
+    cfg = EvalConfig(views=[0], episodes=2, horizon=2, workers=2, hand_eye="noisy", noise_deg=5.0, progress=False)
+    with pytest.raises(RuntimeError, match="needs a camera-frame policy"):
+        evaluate(saved["baseline"], EnvSpec("Lift"), cfg)
+
+
+def _episode_env(policy_path, **cfg_kwargs):
+    from camvla_suite import evaluation
+
+    cfg = EvalConfig(views=[30], episodes=1, horizon=4, workers=1, progress=False, **cfg_kwargs)
+    _init_worker(str(policy_path), EnvSpec("Lift").__dict__, cfg.to_dict(), "lift the red cube", 1)
+    assert "error" not in evaluation._WORKER
+    return evaluation._WORKER
+
+
+@pytest.mark.robosuite
+def test_executed_rotation_is_the_heads_prediction_from_the_same_pass(saved):
+    w = _episode_env(saved["camvla"])
+    env, policy = w["env"], w["policy"]
+    try:
+        obs, info = env.reset(seed=3, options={"view_index": 0})
+        policy.reset("lift the red cube")
+        for _ in range(3):
+            action = policy.select_action(obs)
+            R_pred = policy.predict_hand_eye(obs)
+            obs, _, _, _, info = env.step(action)
+            np.testing.assert_allclose(info["R_base_cam_used"], R_pred)
+            np.testing.assert_allclose(info["action_base"], geometry.camera_to_base_action(R_pred, action, bound=True))
+    finally:
+        env.close()
+
+
+@pytest.mark.robosuite
+def test_noisy_ground_truth_turns_by_the_injected_angle_every_step(saved):
+    w = _episode_env(saved["camvla"], hand_eye="noisy", noise_deg=7.0)
+    env, policy = w["env"], w["policy"]
+    try:
+        obs, info = env.reset(seed=0, options={"view_index": 0})
+        policy.reset("lift the red cube")
+        used = []
+        for _ in range(3):
+            obs, _, _, _, new_info = env.step(policy.select_action(obs))
+            R_gt = np.asarray(info["T_base_cam"])[:3, :3]
+            angle = math.degrees(geometry.rotation_angle(new_info["R_base_cam_used"].T @ R_gt))
+            assert angle == pytest.approx(7.0, abs=1e-6)
+            used.append(new_info["R_base_cam_used"])
+            info = new_info
+        assert not np.allclose(used[0], used[1])  # re-sampled per step
+    finally:
+        env.close()
+
+
+@pytest.mark.robosuite
+def test_star_variant_sees_camera_frame_proprio_and_drift_moves_the_camera(saved):
+    w = _episode_env(saved["camvla_star"], drift=True, drift_amplitude_deg=20.0)
+    env, policy = w["env"], w["policy"]
+    try:
+        obs, info = env.reset(seed=0, options={"view_index": 0})
+        T_cam0 = np.asarray(info["T_base_cam"])
+        p_base = env.unwrapped.T_base_eef()[:3, 3]
+        p_cam = obs["proprio"][:3]
+        assert p_cam[2] > 0.3  # the gripper is in front of the camera (z forward), tens of cm away
+        np.testing.assert_allclose(T_cam0[:3, :3] @ p_cam + T_cam0[:3, 3], p_base, atol=1e-5)
+        policy.reset("lift the red cube")
+        for _ in range(3):
+            obs, _, _, _, info = env.step(policy.select_action(obs))
+        moved = math.degrees(geometry.rotation_angle(np.asarray(info["T_base_cam"])[:3, :3].T @ T_cam0[:3, :3]))
+        assert moved > 0.01
+    finally:
+        env.close()
+
+
+@pytest.mark.robosuite
+def test_make_eval_env_refuses_predicted_hand_eye_without_a_head(saved):
+    policy = CamVLALite.load(saved["baseline"])
+    with pytest.raises(ValueError, match="acts in the base frame"):
+        _make_eval_env(EnvSpec("Lift"), policy, EvalConfig(views=[0], hand_eye="ground_truth"))
