@@ -45,9 +45,21 @@ def variant_name(policy_cfg: dict) -> str:
     return policy_cfg["variant"]
 
 
-def apply_debug(cfg: DictConfig) -> DictConfig:
-    if cfg.debug:
-        cfg = OmegaConf.merge(cfg, cfg.debug_sizes)
+def apply_debug(cfg: DictConfig, overrides: list[str]) -> DictConfig:
+    """``debug=true``: the tiny ``debug_sizes`` on top of the config, then the command line's own
+    overrides again, so ``debug=true train.steps=50`` trains 50 steps."""
+    if not cfg.debug:
+        return cfg
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    cfg = OmegaConf.merge(cfg, cfg.debug_sizes)
+    for override in OverridesParser.create().parse_overrides(overrides):
+        key = override.key_or_group
+        if override.is_delete() or key.startswith("hydra") or override.package is not None:
+            continue
+        if OmegaConf.select(cfg, key) is not None and isinstance(OmegaConf.select(cfg, key), DictConfig):
+            continue  # a config group choice (env=Lift, policy=baseline): already applied
+        OmegaConf.update(cfg, key, override.value(), force_add=True)
     return cfg
 
 
@@ -145,10 +157,12 @@ def is_rank_zero() -> bool:
 
 @hydra.main(config_path="conf", config_name="bc", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
+    from hydra.core.hydra_config import HydraConfig
+
     from camvla_suite.logs import setup_logging, write_json
 
     setup_logging()
-    cfg = apply_debug(cfg)
+    cfg = apply_debug(cfg, list(HydraConfig.get().overrides.task))
     policy_dict = OmegaConf.to_container(cfg.policy, resolve=True)
     variant = variant_name(policy_dict)
     policy_dict["variant"] = variant
@@ -157,24 +171,32 @@ def main(cfg: DictConfig) -> dict:
     group = envs[0].task if len(envs) == 1 else "+".join(e.task for e in envs)
     run_dir = Path(hydra.utils.to_absolute_path(cfg.out_root)) / f"{group}_{envs[0].robot}" / name
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
-    if distributed:
+    if distributed:  # torchrun: one process per device; rank 0 prepares the data, all train
+        import torch
         import torch.distributed as dist
 
-        dist.init_process_group("gloo" if cfg.device == "cpu" or not _cuda() else "nccl")
-    if is_rank_zero():
-        if run_dir.exists() and not cfg.resume:
-            if not cfg.overwrite:
-                raise FileExistsError(
-                    f"{run_dir} exists: pass resume=true to continue (or re-evaluate) it, overwrite=true to "
-                    f"start again, or name=<other> for a new run"
-                )
-            shutil.rmtree(run_dir)
-        data = [prepare_data(cfg, env) for env in envs]
-    if distributed:
-        dist.barrier()  # rank 0 has collected and rendered
-        if not is_rank_zero():
-            data = [(demo_path(cfg, env), _rendered(cfg, env)) for env in envs]
-    return _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, write_json)
+        nccl = _cuda() and cfg.device != "cpu"
+        if nccl:
+            torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+        dist.init_process_group("nccl" if nccl else "gloo")
+    try:
+        if is_rank_zero():
+            if run_dir.exists() and not cfg.resume:
+                if not cfg.overwrite:
+                    raise FileExistsError(
+                        f"{run_dir} exists: pass resume=true to continue (or re-evaluate) it, overwrite=true to "
+                        f"start again, or name=<other> for a new run"
+                    )
+                shutil.rmtree(run_dir)
+            data = [prepare_data(cfg, env) for env in envs]
+        if distributed:
+            dist.barrier()  # rank 0 has collected and rendered
+            if not is_rank_zero():
+                data = [(demo_path(cfg, env), _rendered(cfg, env)) for env in envs]
+        return _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, write_json)
+    finally:
+        if distributed:
+            dist.destroy_process_group()
 
 
 def _cuda() -> bool:

@@ -1,0 +1,83 @@
+"""experiments/bc.py end to end in debug mode: demos -> views -> training -> evaluation -> table."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "experiments"))
+
+import bc  # noqa: E402
+
+
+def run_bc(tmp_path: Path, *overrides: str, check: bool = True) -> subprocess.CompletedProcess:
+    cmd = [
+        sys.executable,
+        str(ROOT / "experiments" / "bc.py"),
+        "debug=true",
+        f"out_root={tmp_path / 'runs'}",
+        f"data.path={tmp_path / 'data' / 'lift.hdf5'}",
+        f"hydra.run.dir={tmp_path / 'hydra'}",
+        "eval.progress=false",
+        *overrides,
+    ]
+    env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=600)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"bc.py failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}")
+    return proc
+
+
+@pytest.mark.robosuite
+def test_bc_debug_runs_end_to_end_and_resumes(tmp_path):
+    proc = run_bc(tmp_path, "train.steps=4")
+    run = tmp_path / "runs" / "Lift_Panda" / "camvla"
+    assert "| camvla | predicted |" in proc.stdout
+    assert (tmp_path / "data" / "lift.hdf5").is_file()  # the command line's data.path beats debug_sizes
+    for name in (
+        "train/policy.pt",
+        "train/checkpoint.pt",
+        "eval/results.json",
+        "eval/per_view.csv",
+        "eval/success_vs_azimuth.png",
+        "results.md",
+        "run.json",
+    ):
+        assert (run / name).is_file(), name
+    info = json.loads((run / "run.json").read_text())
+    assert info["train"]["steps"] == 4  # train.steps on the command line beats debug_sizes' 6
+    assert info["train_azimuths"] == [-90.0, -45.0, 0.0, 45.0, 90.0]
+    results = json.loads((run / "eval" / "results.json").read_text())
+    assert [r["azimuth_deg"] for r in results["per_view"]] == [0.0, 10.0, 45.0]
+    assert [r["seen"] for r in results["per_view"]] == [True, False, True]
+
+    again = run_bc(tmp_path, "train.steps=4", check=False)
+    assert again.returncode != 0 and "resume=true" in again.stdout + again.stderr
+
+    # a longer run resumes from step 4 and reuses the cached demos and views
+    cached = sorted((tmp_path / "data").rglob("*.hdf5"))
+    stamps = [p.stat().st_mtime_ns for p in cached]
+    resumed = run_bc(tmp_path, "train.steps=6", "resume=true")
+    log = resumed.stdout + resumed.stderr
+    assert "resumed" in log and "at step 4" in log
+    assert [p.stat().st_mtime_ns for p in cached] == stamps and len(cached) == 1 + 5  # demos + train45 views
+    assert json.loads((run / "run.json").read_text())["train"]["steps"] == 6
+
+
+@pytest.mark.robosuite
+def test_bc_debug_baseline(tmp_path):
+    proc = run_bc(tmp_path, "policy=baseline", "train.steps=2")
+    assert "| baseline | none |" in proc.stdout
+
+
+def test_command_line_variants_map_to_the_papers_names():
+    from policies.config import PRESETS
+
+    for name, preset in PRESETS.items():
+        assert bc.variant_name({**preset, "variant": "camvla"}) == name
+    custom = {"action_frame": "camera", "state_frame": "base", "hand_eye": "weird", "variant": "mine"}
+    assert bc.variant_name(custom) == "mine"
