@@ -67,6 +67,25 @@ def test_bc_debug_runs_end_to_end_and_resumes(tmp_path):
     assert [p.stat().st_mtime_ns for p in cached] == stamps and len(cached) == 1 + 5  # demos + train45 views
     assert json.loads((run / "run.json").read_text())["train"]["steps"] == 6
 
+    # evaluate.py on the saved policy: env and training views come from run.json
+    cmd = [
+        sys.executable,
+        str(ROOT / "experiments" / "evaluate.py"),
+        f"checkpoint={run / 'train' / 'policy.pt'}",
+        "eval.views=[0,30]",
+        "eval.episodes=1",
+        "eval.horizon=3",
+        "eval.workers=1",
+        "eval.progress=false",
+        f"out_dir={tmp_path / 'ev'}",
+        f"hydra.run.dir={tmp_path / 'hydra_ev'}",
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    res = json.loads((tmp_path / "ev" / "results.json").read_text())
+    assert [r["seen"] for r in res["per_view"]] == [True, False]  # 30 deg is unseen for the train45 run
+    assert res["env"]["task"] == "Lift" and res["instruction"] == "lift the red cube"
+
 
 @pytest.mark.robosuite
 def test_bc_debug_baseline(tmp_path):

@@ -1,0 +1,30 @@
+# python experiments/evaluate.py checkpoint=outputs/bc/Lift_Panda/camvla/train/policy.pt
+# python experiments/evaluate.py checkpoint=[outputs/bc/Lift_Panda/baseline/train/policy.pt,outputs/bc/Lift_Panda/camvla/train/policy.pt]
+# python experiments/evaluate.py checkpoint=... eval.hand_eye=noisy eval.noise_deg=10
+# python experiments/evaluate.py checkpoint=... eval.drift=true
+defaults:
+  - env: Lift           # used only when the checkpoint has no run.json beside its run (bc.py writes one)
+  - _self_
+
+checkpoint: ???         # a policy.pt, or a list of them (compared on one plot)
+out_dir: null           # null = outputs/evaluate/<first label>_<time>
+train_interval_deg: null  # null = from run.json (else 15); marks views seen / unseen
+
+eval:
+  views: null           # null = the 5-deg test grid vs the training interval; or a grid name / list of azimuths
+  episodes: 10
+  seed: 1000000
+  hand_eye: policy      # policy (the variant's own) / predicted / ground_truth / noisy
+  noise_deg: 0.0
+  drift: false
+  drift_amplitude_deg: 10.0
+  horizon: null
+  workers: 0
+  videos: 4
+  progress: true
+
+hydra:
+  run:
+    dir: outputs/evaluate/hydra/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false
