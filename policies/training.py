@@ -416,6 +416,15 @@ def _evaluate(policy: CamVLALite, loader: DataLoader, seed: int, ranks: _Ranks) 
     return {k: v / max(count, 1) for k, v in sums.items()}
 
 
+def _format_metrics(metrics: Mapping[str, float]) -> str:
+    """``loss 0.123 rot_err_deg 4.5 ...`` for a log line (prefixes dropped, lr in e-notation)."""
+    parts = []
+    for k, v in metrics.items():
+        name = k.split("/", 1)[-1]
+        parts.append(f"{name} {v:.3e}" if name == "lr" else f"{name} {v:.4g}")
+    return " ".join(parts)
+
+
 def train(
     policy: CamVLALite,
     train_dataset: Dataset,
@@ -548,16 +557,14 @@ def train(
                     for k, v in last_train.items():
                         writer.add_scalar(k, v, step)
                     bar.set_postfix(loss=f"{last_train['train/loss']:.4f}", lr=f"{last_train['train/lr']:.2e}")
-                    logger.info(
-                        "step %d/%d loss %.5f lr %.3e", step, cfg.steps, last_train["train/loss"], metrics["train/lr"]
-                    )
+                    logger.info("step %d/%d %s", step, cfg.steps, _format_metrics(last_train))
                 sums, n_sum = {}, 0
             if valid_loader is not None and (step % cfg.eval_every == 0 or step == cfg.steps):
                 last_valid = _evaluate(policy, valid_loader, cfg.seed, ranks)
                 if main:
                     for k, v in last_valid.items():
                         writer.add_scalar(k, v, step)
-                    logger.info("step %d valid loss %.5f", step, last_valid.get("valid/loss", float("nan")))
+                    logger.info("step %d %s", step, _format_metrics(last_valid))
             if (cfg.checkpoint_every > 0 and step % cfg.checkpoint_every == 0) or step == cfg.steps:
                 rng_per_rank = None
                 if ranks.distributed:
