@@ -75,6 +75,7 @@ class EvalConfig:
     seed: int = EVAL_SEED  # episode j of every view resets with seed + j
     hand_eye: str = "policy"  # policy / predicted / ground_truth / noisy (camera-frame variants only)
     noise_deg: float = 0.0  # rotation noise for hand_eye="noisy", re-sampled every step
+    hand_eye_policy: str | None = None  # hand_eye="predicted" from this checkpoint's head (default: the policy's own)
     drift: bool = False  # a hand-held camera that drifts during each episode
     drift_amplitude_deg: float = 10.0  # azimuth drift amplitude (elevation/roll/radius scale with it)
     horizon: int | None = None  # None: the demo spec's horizon
@@ -264,9 +265,16 @@ def _make_eval_env(spec, policy, cfg: EvalConfig):
         if source == "policy":
             source = "predicted" if pc.hand_eye == "predicted" else "ground_truth"
         if source == "predicted":
-            if policy.geometric_head is None:
-                raise ValueError(f"hand_eye='predicted' but variant {pc.variant!r} has no geometric head")
-            env = CameraCentricAction(env, hand_eye=policy.predict_hand_eye)
+            predictor = policy
+            if cfg.hand_eye_policy is not None:  # e.g. the frozen BC head a PPO-tuned policy trained with
+                from policies.camvla_lite import CamVLALite
+
+                predictor = CamVLALite.load(cfg.hand_eye_policy).eval()
+                predictor.instruction = policy.instruction
+            if predictor.geometric_head is None:
+                raise ValueError(f"hand_eye='predicted' but variant {predictor.config.variant!r} has no geometric head")
+            env = CameraCentricAction(env, hand_eye=predictor.predict_hand_eye)
+            env.hand_eye_predictor = predictor
         elif source == "noisy":
             env = CameraCentricAction(env, hand_eye="noisy", noise_deg=cfg.noise_deg)
         else:
@@ -296,13 +304,16 @@ def _run_episode(job: tuple[int, int, str | None]) -> dict[str, Any]:
     start = time.perf_counter()
     obs, info = env.reset(seed=seed, options={"view_index": view_index})
     policy.reset(w["instruction"])
+    predictor = getattr(env, "hand_eye_predictor", policy)
+    if predictor is not policy:
+        predictor.reset(w["instruction"])
     frames = [obs["image"]] if video_path else None
     rot_errs, trans_errs = [], []
     success, ret, length = False, 0.0, 0
     for _ in range(w["horizon"]):
         action = policy.select_action(obs)
-        if policy.geometric_head is not None:
-            rot, trans = _hand_eye_errors(policy, obs, info)
+        if predictor.geometric_head is not None:
+            rot, trans = _hand_eye_errors(predictor, obs, info)
             rot_errs.append(rot)
             trans_errs.append(trans)
         obs, reward, terminated, truncated, info = env.step(action)

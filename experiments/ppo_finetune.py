@@ -1,0 +1,117 @@
+"""PPO fine-tuning of a BC CamVLA-lite policy (Stable-Baselines3), evaluated before and after.
+
+Usage:
+    python experiments/ppo_finetune.py env=Lift init=outputs/bc/Lift_Panda/camvla/train/policy.pt action_frame=camera
+    python experiments/ppo_finetune.py env=Lift init=outputs/bc/Lift_Panda/baseline/train/policy.pt action_frame=base
+    python experiments/ppo_finetune.py env=Lift init=none action_frame=base       # from-scratch PPO
+    python experiments/ppo_finetune.py ... resume=true                             # continue a killed run
+    python experiments/ppo_finetune.py ... debug=true                              # smoke run
+
+Writes ``<out_root>/<task>_<robot>/<name>/``: ``ppo.zip`` (SB3 checkpoint), ``policy.pt`` (the
+fine-tuned weights as a CamVLA-lite checkpoint), ``learning_curve.csv``, ``tb/``,
+``eval_before/`` and ``eval_after/`` (the BC harness on the test grid), ``results.md``.
+"""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import hydra  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).parent))
+from bc import apply_debug  # noqa: E402
+
+
+@hydra.main(config_path="conf", config_name="ppo_finetune", version_base="1.3")
+def main(cfg: DictConfig) -> dict:
+    from hydra.core.hydra_config import HydraConfig
+
+    from camvla_suite.data.demos import EnvSpec
+    from camvla_suite.evaluation import EvalConfig, evaluate, format_table
+    from camvla_suite.experts import INSTRUCTIONS
+    from camvla_suite.logs import setup_logging, write_json
+    from camvla_suite.views import ViewGrid
+    from policies import PolicyConfig
+    from policies.ppo import PPOConfig, finetune
+
+    setup_logging()
+    cfg = apply_debug(cfg, list(HydraConfig.get().overrides.task))
+    init = None if str(cfg.init).lower() in ("none", "null", "") else hydra.utils.to_absolute_path(str(cfg.init))
+    name = cfg.name or f"{cfg.action_frame}_{'bc' if init else 'scratch'}"
+    run_dir = Path(hydra.utils.to_absolute_path(cfg.out_root)) / f"{cfg.env.task}_{cfg.env.robot}" / name
+    scratch_policy = None
+    if init is None:
+        preset = "baseline" if cfg.action_frame == "base" else "camvla_dagger"
+        scratch_policy = PolicyConfig.preset(preset, instructions=(INSTRUCTIONS[cfg.env.task],)).to_dict()
+    ppo = OmegaConf.to_container(cfg.ppo, resolve=True)
+    pcfg = PPOConfig(
+        task=cfg.env.task,
+        robot=cfg.env.robot,
+        horizon=cfg.env.horizon,
+        base_yaw_deg=cfg.env.base_yaw_deg,
+        init=init,
+        policy=scratch_policy,
+        action_frame=cfg.action_frame,
+        hand_eye=cfg.hand_eye if cfg.action_frame == "camera" else "ground_truth",
+        seed=cfg.seed,
+        device=cfg.device,
+        resume=cfg.resume,
+        out_dir=str(run_dir),
+        **ppo,
+    )
+    spec = EnvSpec(cfg.env.task, robot=cfg.env.robot, horizon=cfg.env.horizon, base_yaw_deg=cfg.env.base_yaw_deg)
+    train_azimuths = [v.azimuth_deg for v in ViewGrid.named(pcfg.views)]
+    interval = int(round(train_azimuths[1] - train_azimuths[0])) if len(train_azimuths) > 1 else 15
+
+    def eval_cfg(out: Path, **extra) -> EvalConfig:
+        options = OmegaConf.to_container(cfg.eval, resolve=True)
+        if options["views"] is None:
+            options["views"] = f"test_vs_train{interval}"
+        return EvalConfig(**options, train_interval_deg=interval, out_dir=out, **extra)
+
+    camera_predicted = cfg.action_frame == "camera" and pcfg.hand_eye == "predicted"
+    hand_eye = {} if cfg.action_frame == "base" else {"hand_eye": "predicted" if camera_predicted else "ground_truth"}
+    results = []
+    if init is not None and not (run_dir / "eval_before" / "results.json").exists():
+        results.append(
+            evaluate(
+                init,
+                spec,
+                eval_cfg(run_dir / "eval_before", **hand_eye),
+                label=f"{name} before",
+                train_azimuths=train_azimuths,
+            )
+        )
+    out = finetune(pcfg)
+    after = dict(hand_eye)
+    if camera_predicted:
+        after["hand_eye_policy"] = init  # the frozen BC head the env used during fine-tuning
+    results.append(
+        evaluate(
+            out["policy"],
+            spec,
+            eval_cfg(run_dir / "eval_after", **after),
+            label=f"{name} after",
+            train_azimuths=train_azimuths,
+        )
+    )
+    table = format_table(results)
+    (run_dir / "results.md").write_text(table + "\n")
+    write_json(
+        run_dir / "run.json",
+        {
+            "config": OmegaConf.to_container(cfg, resolve=True),
+            **out,
+            "summary": {r["policy"]["label"]: r["summary"] for r in results},
+        },
+    )
+    print(f"\n{table}\n\nrun folder: {run_dir}")
+    return out
+
+
+if __name__ == "__main__":
+    main()
