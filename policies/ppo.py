@@ -42,6 +42,21 @@ log = logging.getLogger(__name__)
 FRAMES = ("camera", "base")
 HAND_EYE = ("predicted", "ground_truth")
 CHECKPOINT = "ppo.zip"
+#: PPOConfig fields passed to ``stable_baselines3.PPO`` as they are.
+SB3_PPO_ARGS = (
+    "n_steps",
+    "batch_size",
+    "n_epochs",
+    "learning_rate",
+    "gamma",
+    "gae_lambda",
+    "clip_range",
+    "ent_coef",
+    "vf_coef",
+    "max_grad_norm",
+    "target_kl",
+    "seed",
+)
 
 
 @dataclass
@@ -286,18 +301,7 @@ def finetune(cfg: PPOConfig) -> dict[str, Any]:
             model = PPO(
                 CamVLAActorCritic,
                 venv,
-                n_steps=cfg.n_steps,
-                batch_size=cfg.batch_size,
-                n_epochs=cfg.n_epochs,
-                learning_rate=cfg.learning_rate,
-                gamma=cfg.gamma,
-                gae_lambda=cfg.gae_lambda,
-                clip_range=cfg.clip_range,
-                ent_coef=cfg.ent_coef,
-                vf_coef=cfg.vf_coef,
-                max_grad_norm=cfg.max_grad_norm,
-                target_kl=cfg.target_kl,
-                seed=cfg.seed,
+                **{name: getattr(cfg, name) for name in SB3_PPO_ARGS},
                 device=device,
                 tensorboard_log=str(out_dir / "tb"),
                 policy_kwargs=policy_kwargs(

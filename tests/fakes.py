@@ -1,4 +1,5 @@
-"""A tiny fake env that records the action it received, for exact unit tests of action wrappers."""
+"""Test doubles: a tiny fake env that records the action it received (exact unit tests of action
+wrappers), and the options of a CamVLA-lite network small enough for CPU rollout tests."""
 
 from __future__ import annotations
 
@@ -37,3 +38,19 @@ class RecordingEnv(gym.Env):
     def step(self, action):
         self.actions.append(np.array(action, dtype=np.float64))
         return self._obs(), 0.0, False, False, self._info()
+
+
+def tiny_policy_options(instruction: str = "lift the red cube", image_size: int = 32) -> dict:
+    """PolicyConfig overrides for a network that steps a real env in about a millisecond."""
+    return {
+        "language": "learned",
+        "instructions": (instruction,),
+        "image_size": image_size,
+        "encoder_channels": (8, 8),
+        "num_keypoints": 4,
+        "hidden": (32,),
+        "head_hidden": (32,),
+        "geo_hidden": 16,
+        "chunk": 4,
+        "n_action_steps": 2,
+    }

@@ -19,19 +19,9 @@ from camvla_suite.evaluation import (
 )
 from camvla_suite.views import ViewGrid
 from policies import CamVLALite, PolicyConfig
+from tests.fakes import tiny_policy_options
 
-TINY = {
-    "language": "learned",
-    "instructions": ("lift the red cube",),
-    "image_size": 32,
-    "encoder_channels": (8, 8),
-    "num_keypoints": 4,
-    "hidden": (32,),
-    "head_hidden": (32,),
-    "geo_hidden": 16,
-    "chunk": 4,
-    "n_action_steps": 2,
-}
+TINY = tiny_policy_options()
 
 
 # ----------------------------------------------------------------------------------------------

@@ -8,20 +8,10 @@ import torch
 
 from policies import CamVLALite, PolicyConfig
 from policies.ppo import PPOConfig, finetune
+from tests.fakes import tiny_policy_options
 
 INSTRUCTION = "lift the red cube"
-TINY = {
-    "language": "learned",
-    "instructions": (INSTRUCTION,),
-    "image_size": 32,
-    "encoder_channels": (8, 8),
-    "num_keypoints": 4,
-    "hidden": (32,),
-    "head_hidden": (32,),
-    "geo_hidden": 16,
-    "chunk": 4,
-    "n_action_steps": 2,
-}
+TINY = tiny_policy_options()
 
 pytestmark = pytest.mark.robosuite
 
