@@ -71,6 +71,7 @@ class EvalConfig:
 
     views: str | Sequence[float] = "test"  # grid name (see ViewGrid.named) or a list of azimuths (deg)
     train_interval_deg: int = 15  # marks views seen/unseen when `views` is a list of azimuths
+    seen_azimuths: Sequence[float] | None = None  # ... or these training azimuths (instead of the interval)
     episodes: int = 10  # episodes per view
     seed: int = EVAL_SEED  # episode j of every view resets with seed + j
     hand_eye: str = "policy"  # policy / predicted / ground_truth / noisy (camera-frame variants only)
@@ -111,8 +112,11 @@ class EvalConfig:
     def grid(self) -> ViewGrid:
         if isinstance(self.views, str):
             return ViewGrid.named(self.views)
-        seen = {v.azimuth_deg for v in ViewGrid.train(self.train_interval_deg)}
-        return ViewGrid([View(azimuth_deg=a, seen=a in seen) for a in self.views], name="custom")
+        if self.seen_azimuths is not None:
+            seen = {round(float(a), 6) for a in self.seen_azimuths}
+        else:
+            seen = {round(v.azimuth_deg, 6) for v in ViewGrid.train(self.train_interval_deg)}
+        return ViewGrid([View(azimuth_deg=a, seen=round(a, 6) in seen) for a in self.views], name="custom")
 
     def drifting_camera(self) -> DriftingCamera | None:
         if not self.drift:

@@ -147,7 +147,7 @@ def eval_config(cfg: DictConfig, out_dir: Path):
             raise ValueError(f"eval.views=null needs data.train_views=trainN, got {name!r}; set eval.views")
         options["views"] = f"test_vs_train{name[5:]}"
     else:
-        options.setdefault("train_interval_deg", int(str(cfg.data.train_views)[5:]))
+        options["seen_azimuths"] = train_azimuths(cfg)
     return EvalConfig(**options, out_dir=out_dir)
 
 
