@@ -67,7 +67,8 @@ import torch.nn.functional as F
 from numpy.typing import ArrayLike
 from torch import nn
 
-from camvla_suite.geometry import axis_angle_to_matrix_torch, rotation_angle_torch
+from camvla_suite.geometry import axis_angle_to_matrix_torch, matrix_to_axis_angle_torch, rotation_angle_torch
+from camvla_suite.geometry import check_rotation as geometry_check_rotation
 from policies.config import PolicyConfig
 from policies.encoders import (
     InstructionEmbedding,
@@ -218,7 +219,10 @@ class GeometricHead(nn.Module):
 
 
 def compute_normalization(
-    action: ArrayLike, proprio: ArrayLike, action_is_pad: ArrayLike | None = None
+    action: ArrayLike,
+    proprio: ArrayLike,
+    action_is_pad: ArrayLike | None = None,
+    T_base_cam: ArrayLike | None = None,
 ) -> dict[str, dict[str, np.ndarray]]:
     """Mean and std of actions and proprio, in the format of :meth:`CamVLALite.set_normalization`.
 
@@ -226,19 +230,28 @@ def compute_normalization(
         action: (N, 7) or (N, H, 7) actions, in the policy's action frame.
         proprio: (N, P) proprio, in the policy's state frame.
         action_is_pad: (N, H) bool for chunked actions: padded steps are left out.
+        T_base_cam: (N, 4, 4) hand-eye labels: adds the geometric head's reference pose, the
+            mean translation and the chordal mean rotation (the mean matrix projected onto SO(3)).
 
     Returns:
-        ``{"action": {"mean": (7,), "std": (7,)}, "proprio": {"mean": (P,), "std": (P,)}}``.
+        ``{"action": {"mean": (7,), "std": (7,)}, "proprio": {"mean": (P,), "std": (P,)}}`` and,
+        with ``T_base_cam``, ``"hand_eye": {"rotation": (3, 3), "translation": (3,)}``.
     """
     action = np.asarray(action, dtype=np.float64)
     if action_is_pad is not None:
         action = action[~np.asarray(action_is_pad, dtype=bool)]
     action = action.reshape(-1, ACTION_DIM)
     proprio = np.asarray(proprio, dtype=np.float64)
-    return {
+    stats = {
         "action": {"mean": action.mean(0), "std": action.std(0)},
         "proprio": {"mean": proprio.mean(0), "std": proprio.std(0)},
     }
+    if T_base_cam is not None:
+        T = np.asarray(T_base_cam, dtype=np.float64).reshape(-1, 4, 4)
+        u, _, vt = np.linalg.svd(T[:, :3, :3].mean(0))
+        rotation = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+        stats["hand_eye"] = {"rotation": rotation, "translation": T[:, :3, 3].mean(0)}
+    return stats
 
 
 # --------------------------------------------------------------------------------------------------
@@ -310,6 +323,11 @@ class CamVLALite(nn.Module):
         self.register_buffer("action_std", torch.ones(ACTION_DIM))
         self.register_buffer("proprio_mean", torch.zeros(c.proprio_dim))
         self.register_buffer("proprio_std", torch.ones(c.proprio_dim))
+        # The geometric head predicts T_base_cam relative to this reference pose (the training
+        # labels' mean; identity until set): R = R_ref exp(omega), tau = t_ref + d_tau. Residual
+        # angles stay far from 180 deg, where axis-angle folds (omega and -omega meet).
+        self.register_buffer("hand_eye_rotation", torch.eye(3))
+        self.register_buffer("hand_eye_translation", torch.zeros(3))
         self.instruction: str | None = None
         self._queue: collections.deque[np.ndarray] = collections.deque()
         self._last_pass: dict[str, Any] | None = None
@@ -336,15 +354,28 @@ class CamVLALite(nn.Module):
                 if value.shape != (dim,) or not torch.isfinite(value).all():
                     raise ValueError(f"stats[{key!r}][{part!r}] must be {dim} finite numbers, got {value.tolist()}")
                 values[f"{key}_{part}"] = value.clamp(min=MIN_STD) if part == "std" else value
+        if "hand_eye" in stats:
+            he = stats["hand_eye"]
+            R = geometry_check_rotation(np.asarray(he["rotation"], dtype=np.float64), "stats['hand_eye']['rotation']")
+            t = np.asarray(he["translation"], dtype=np.float64)
+            if t.shape != (3,) or not np.all(np.isfinite(t)):
+                raise ValueError(f"stats['hand_eye']['translation'] must be 3 finite numbers, got {t.tolist()}")
+            values["hand_eye_rotation"] = torch.as_tensor(R, dtype=torch.float32)
+            values["hand_eye_translation"] = torch.as_tensor(t, dtype=torch.float32)
         for name, value in values.items():  # all checked first: a bad proprio entry leaves the action stats alone
             getattr(self, name).copy_(value)
 
     def normalization(self) -> dict[str, dict[str, np.ndarray]]:
         """The current stats, in :meth:`set_normalization`'s format."""
-        return {
+        stats = {
             key: {part: getattr(self, f"{key}_{part}").detach().cpu().numpy().copy() for part in ("mean", "std")}
             for key in ("action", "proprio")
         }
+        stats["hand_eye"] = {
+            "rotation": self.hand_eye_rotation.detach().cpu().double().numpy().copy(),
+            "translation": self.hand_eye_translation.detach().cpu().double().numpy().copy(),
+        }
+        return stats
 
     # ------------------------------------------------------------------------------------------
     # Network
@@ -400,7 +431,14 @@ class CamVLALite(nn.Module):
         if self.geometric_head is not None:
             geo_in = fmap.mean(dim=(2, 3)) if self.config.geo_features == "encoder" else fused
             tau, omega = self.geometric_head(geo_in.detach() if self.config.geo_detach else geo_in)
+            if tau is not None:
+                tau = tau + self.hand_eye_translation
+        # omega: the residual rotation about the reference, R_base_cam = R_ref exp(omega)
         return {"fused": fused, "tau": tau, "omega": omega}
+
+    def _absolute_rotation(self, omega_residual: torch.Tensor) -> torch.Tensor:
+        """``R_ref exp(omega)`` in omega's dtype."""
+        return self.hand_eye_rotation.to(omega_residual.dtype) @ axis_angle_to_matrix_torch(omega_residual)
 
     def compute_losses(self, batch: Mapping[str, Any]) -> dict[str, torch.Tensor]:
         """Loss terms and errors as tensors (``loss``, ``loss_act`` and, with a geometric head,
@@ -439,9 +477,11 @@ class CamVLALite(nn.Module):
             R_gt = torch.as_tensor(batch["T_base_cam"], dtype=torch.float32).to(self.device)[:, :3, :3]
         else:
             R_gt = axis_angle_to_matrix_torch(omega_gt)
-        R_pred = axis_angle_to_matrix_torch(omega)
+        R_pred = self._absolute_rotation(omega)
         if self.config.geo_rot_loss == "axis_angle":
-            rot_term = ((omega - omega_gt) ** 2).sum(-1)
+            # the paper's |omega - omega*|^2, on the residual about the reference (identity: the paper's)
+            omega_res_gt = matrix_to_axis_angle_torch(self.hand_eye_rotation.transpose(0, 1) @ R_gt)
+            rot_term = ((omega - omega_res_gt) ** 2).sum(-1)
         else:
             rot_term = ((R_pred - R_gt) ** 2).sum(dim=(-2, -1))
         terms = {"rot_err_deg": torch.rad2deg(rotation_angle_torch(R_pred.transpose(-1, -2) @ R_gt)).mean().detach()}
@@ -482,9 +522,9 @@ class CamVLALite(nn.Module):
         out = self._network(batch, augment=False)
         result = {"action": self.action_head.sample(out["fused"]) * self.action_std + self.action_mean}
         if out["omega"] is not None:
-            result["omega"] = out["omega"]
             # float64 Rodrigues: orthonormal to ~1e-16, whatever the network's precision.
-            result["R_base_cam"] = axis_angle_to_matrix_torch(out["omega"].double())
+            result["R_base_cam"] = self._absolute_rotation(out["omega"].double())
+            result["omega"] = matrix_to_axis_angle_torch(result["R_base_cam"]).float()
             if out["tau"] is not None:
                 result["tau"] = out["tau"]
         return result
@@ -664,5 +704,8 @@ class CamVLALite(nn.Module):
             text_encoder=text_encoder,
             instruction_cache=InstructionEmbedding.cache_from_state(checkpoint["instruction_cache"]),
         )
-        policy.load_state_dict(checkpoint["state_dict"])
+        state = dict(checkpoint["state_dict"])
+        for name in ("hand_eye_rotation", "hand_eye_translation"):  # saved before the reference existed
+            state.setdefault(name, getattr(policy, name).detach().clone())
+        policy.load_state_dict(state)
         return policy.to(map_location)

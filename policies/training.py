@@ -199,15 +199,22 @@ def _normalization_from(dataset: Dataset, seed: int) -> dict[str, dict[str, np.n
     indices = np.arange(n)
     if n > NORM_MAX_SAMPLES:
         indices = np.sort(np.random.default_rng(seed).choice(n, NORM_MAX_SAMPLES, replace=False))
-    actions, proprio, pads = [], [], []
+    actions, proprio, pads, hand_eye = [], [], [], []
     for i in indices:
         sample = dataset[int(i)]
+        if "T_base_cam" in sample:
+            hand_eye.append(np.asarray(sample["T_base_cam"], dtype=np.float64))
         actions.append(np.asarray(sample["action"], dtype=np.float64))
         proprio.append(np.asarray(sample["proprio"], dtype=np.float64))
         pad = sample.get("action_is_pad")
         pads.append(np.zeros(actions[-1].shape[:-1], bool) if pad is None else np.asarray(pad, dtype=bool))
     action = np.stack(actions)
-    return compute_normalization(action, np.stack(proprio), np.stack(pads) if action.ndim == 3 else None)
+    return compute_normalization(
+        action,
+        np.stack(proprio),
+        np.stack(pads) if action.ndim == 3 else None,
+        np.stack(hand_eye) if len(hand_eye) == len(indices) else None,
+    )
 
 
 def _has_default_normalization(policy: CamVLALite) -> bool:

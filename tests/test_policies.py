@@ -373,6 +373,55 @@ def test_geometric_head_learns_camera_rotation():
     assert after < 15.0, f"held-out rotation error {after:.1f} deg (was {before:.1f})"
 
 
+def test_hand_eye_reference_is_the_labels_chordal_mean():
+    rng = np.random.default_rng(0)
+    R0 = geometry.axis_angle_to_matrix(np.array([0.0, np.pi, 0.0]))  # a 180-deg camera, axis-angle's fold
+    Rs = R0 @ geometry.random_rotation_of_angle(10.0, rng, size=400)
+    T = np.tile(np.eye(4), (400, 1, 1))
+    T[:, :3, :3], T[:, :3, 3] = Rs, rng.normal([0.5, 0.0, 1.0], 0.05, (400, 3))
+    stats = compute_normalization(np.zeros((400, 7)), np.zeros((400, 8)), T_base_cam=T)
+    R_ref = stats["hand_eye"]["rotation"]
+    np.testing.assert_allclose(R_ref @ R_ref.T, np.eye(3), atol=1e-12)
+    assert np.degrees(geometry.rotation_angle(R_ref.T @ R0)) < 2.0
+    np.testing.assert_allclose(stats["hand_eye"]["translation"], [0.5, 0.0, 1.0], atol=0.01)
+
+
+@pytest.mark.parametrize("rot_loss", ["axis_angle", "chordal"])
+def test_head_predicts_relative_to_the_reference(rot_loss, tmp_path):
+    """A head that outputs zeros predicts exactly the reference pose, with zero loss on a label at
+    the reference, even at 180 deg where omega and -omega are the same rotation."""
+    policy = CamVLALite(tiny(geo_rot_loss=rot_loss))
+    R_ref = geometry.axis_angle_to_matrix(np.array([np.pi, 0.0, 0.0]))
+    t_ref = np.array([0.3, -0.2, 1.1])
+    stats = policy.normalization()
+    stats["hand_eye"] = {"rotation": R_ref, "translation": t_ref}
+    policy.set_normalization(stats)
+    last = policy.geometric_head.net[-1]
+    torch.nn.init.zeros_(last.weight)
+    torch.nn.init.zeros_(last.bias)
+    b = random_batch(4)
+    out = policy.predict(b)
+    np.testing.assert_allclose(out["R_base_cam"].numpy(), np.broadcast_to(R_ref, (4, 3, 3)), atol=1e-7)
+    np.testing.assert_allclose(out["tau"].numpy(), np.broadcast_to(t_ref, (4, 3)), atol=1e-6)
+    T = torch.tensor(geometry.make_pose(R_ref, t_ref), dtype=torch.float32).expand(4, 4, 4)
+    labels = {**b, "T_base_cam": T, "tau": T[:, :3, 3], "omega": -torch.tensor([[np.pi, 0.0, 0.0]] * 4)}
+    terms = policy.compute_losses(labels)
+    assert float(terms["loss_ext"].detach()) < 1e-9 and float(terms["rot_err_deg"]) < 1e-3
+    loaded = CamVLALite.load(policy.save(tmp_path / "p.pt"))
+    np.testing.assert_array_equal(loaded.hand_eye_rotation.numpy(), policy.hand_eye_rotation.numpy())
+
+
+def test_checkpoint_without_reference_loads_with_identity(tmp_path):
+    policy = CamVLALite(tiny())
+    path = policy.save(tmp_path / "old.pt")
+    checkpoint = torch.load(path, weights_only=True)
+    for name in ("hand_eye_rotation", "hand_eye_translation"):
+        del checkpoint["state_dict"][name]
+    torch.save(checkpoint, path)
+    loaded = CamVLALite.load(path)
+    np.testing.assert_array_equal(loaded.hand_eye_rotation.numpy(), np.eye(3))
+
+
 # --------------------------------------------------------------------------------------------------
 # Checkpoints
 # --------------------------------------------------------------------------------------------------
