@@ -245,7 +245,7 @@ def _init_worker(policy_path: str, spec_dict: dict, cfg_dict: dict, instruction:
         _WORKER.update(
             policy=policy,
             cfg=cfg,
-            env=_make_eval_env(spec, policy, cfg),
+            env=_make_eval_env(spec, policy, cfg, instruction),
             instruction=instruction,
             horizon=int(spec.horizon),
         )
@@ -253,7 +253,7 @@ def _init_worker(policy_path: str, spec_dict: dict, cfg_dict: dict, instruction:
         _WORKER["error"] = exc
 
 
-def _make_eval_env(spec, policy, cfg: EvalConfig):
+def _make_eval_env(spec, policy, cfg: EvalConfig, instruction: str | None = None):
     """adapter -> camera over the grid (drifting optionally) -> [camera-frame proprio] -> [camera actions]."""
     from wrappers import CameraCentricAction, CameraFrameProprio, RandomizeCameraExtrinsics
 
@@ -274,7 +274,7 @@ def _make_eval_env(spec, policy, cfg: EvalConfig):
                 from policies.camvla_lite import CamVLALite
 
                 predictor = CamVLALite.load(cfg.hand_eye_policy).eval()
-                predictor.instruction = policy.instruction
+                predictor.reset(instruction)
             if predictor.geometric_head is None:
                 raise ValueError(f"hand_eye='predicted' but variant {predictor.config.variant!r} has no geometric head")
             env = CameraCentricAction(env, hand_eye=predictor.predict_hand_eye)

@@ -153,6 +153,24 @@ def test_executed_rotation_is_the_heads_prediction_from_the_same_pass(saved):
 
 
 @pytest.mark.robosuite
+def test_rotation_from_another_checkpoints_head(saved, tmp_path):
+    other = CamVLALite(PolicyConfig.camvla(**{**TINY, "geo_hidden": 8}))
+    other_path = other.save(tmp_path / "other.pt")
+    w = _episode_env(saved["camvla"], hand_eye="predicted", hand_eye_policy=str(other_path))
+    env, policy = w["env"], w["policy"]
+    try:
+        obs, info = env.reset(seed=0, options={"view_index": 0})
+        policy.reset("lift the red cube")
+        other.reset("lift the red cube")
+        action = policy.select_action(obs)
+        obs2, _, _, _, info = env.step(action)
+        np.testing.assert_allclose(info["R_base_cam_used"], other.predict_hand_eye(obs), atol=1e-6)
+        assert not np.allclose(info["R_base_cam_used"], policy.predict_hand_eye(obs), atol=1e-3)
+    finally:
+        env.close()
+
+
+@pytest.mark.robosuite
 def test_noisy_ground_truth_turns_by_the_injected_angle_every_step(saved):
     w = _episode_env(saved["camvla"], hand_eye="noisy", noise_deg=7.0)
     env, policy = w["env"], w["policy"]
