@@ -159,7 +159,7 @@ def is_rank_zero() -> bool:
 def main(cfg: DictConfig) -> dict:
     from hydra.core.hydra_config import HydraConfig
 
-    from camvla_suite.logs import setup_logging, write_json
+    from camvla_suite.logs import setup_logging
 
     setup_logging()
     cfg = apply_debug(cfg, list(HydraConfig.get().overrides.task))
@@ -193,7 +193,7 @@ def main(cfg: DictConfig) -> dict:
             dist.barrier()  # rank 0 has collected and rendered
             if not is_rank_zero():
                 data = [(demo_path(cfg, env), _rendered(cfg, env)) for env in envs]
-        return _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, write_json)
+        return _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data)
     finally:
         if distributed:
             dist.destroy_process_group()
@@ -211,9 +211,11 @@ def _rendered(cfg, env):
     return render_views(demo_path(cfg, env), cfg.data.train_views, image_size=cfg.policy.image_size, progress=False)
 
 
-def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, write_json) -> dict:
+def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
+    """Train on every task's demos, then (rank 0) evaluate per task and write the tables."""
     from camvla_suite.data.demos import open_demos, read_spec
     from camvla_suite.evaluation import evaluate, format_table, plot_success_vs_azimuth
+    from camvla_suite.logs import write_json
     from policies import CamVLALite, PolicyConfig, TrainConfig, train
     from policies.training import CHECKPOINT_NAME, POLICY_NAME
 
