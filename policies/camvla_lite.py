@@ -323,9 +323,10 @@ class CamVLALite(nn.Module):
         self.register_buffer("action_std", torch.ones(ACTION_DIM))
         self.register_buffer("proprio_mean", torch.zeros(c.proprio_dim))
         self.register_buffer("proprio_std", torch.ones(c.proprio_dim))
-        # The geometric head predicts T_base_cam relative to this reference pose (the training
-        # labels' mean; identity until set): R = R_ref exp(omega), tau = t_ref + d_tau. Residual
-        # angles stay far from 180 deg, where axis-angle folds (omega and -omega meet).
+        # With geo_reference="mean" the geometric head predicts T_base_cam relative to this
+        # reference pose (the training labels' mean, set with the normalisation): R = R_ref exp(omega),
+        # tau = t_ref + d_tau, keeping residual angles away from 180 deg where axis-angle folds.
+        # "identity" (default, the paper's) leaves it at identity / zero.
         self.register_buffer("hand_eye_rotation", torch.eye(3))
         self.register_buffer("hand_eye_translation", torch.zeros(3))
         self.instruction: str | None = None
@@ -354,7 +355,7 @@ class CamVLALite(nn.Module):
                 if value.shape != (dim,) or not torch.isfinite(value).all():
                     raise ValueError(f"stats[{key!r}][{part!r}] must be {dim} finite numbers, got {value.tolist()}")
                 values[f"{key}_{part}"] = value.clamp(min=MIN_STD) if part == "std" else value
-        if "hand_eye" in stats:
+        if "hand_eye" in stats and self.config.geo_reference == "mean":  # "identity": the paper's output
             he = stats["hand_eye"]
             R = geometry_check_rotation(np.asarray(he["rotation"], dtype=np.float64), "stats['hand_eye']['rotation']")
             t = np.asarray(he["translation"], dtype=np.float64)

@@ -39,6 +39,7 @@ FRAMES = ("base", "camera")
 HAND_EYE_SOURCES = ("predicted", "ground_truth", "none")
 GEO_FEATURES = ("encoder", "fused")
 GEO_ROT_LOSSES = ("axis_angle", "chordal")
+GEO_REFERENCES = ("identity", "mean")
 ENCODERS = ("small_conv", "resnet18")
 POOLS = ("spatial_softmax", "mean")
 LANGUAGES = ("minilm", "learned")
@@ -88,6 +89,7 @@ class PolicyConfig:
     geo_detach: bool = False  # stop L_ext's gradient at the head's input (paper ablation; hurts there)
     geo_rotation_only: bool = False  # predict only omega (3,) instead of tau and omega (6,)
     geo_rot_loss: str = "axis_angle"  # rotation term: paper's |omega - omega*|^2, or "chordal" |R - R*|_F^2
+    geo_reference: str = "identity"  # predict T_base_cam as is (paper), or "mean": relative to the labels' mean pose
     geo_hidden: int = 1024  # hidden width of the head MLP (paper: 1024)
     geo_layers: int = 3  # number of linear layers of the head MLP, GELU between them (paper: 3)
     lambda_ext: float = 0.1  # weight of L_ext in L = L_act + lambda * L_ext (paper: 0.1)
@@ -130,6 +132,7 @@ class PolicyConfig:
         _choice("hand_eye_refresh", self.hand_eye_refresh, HAND_EYE_REFRESH)
         _choice("geo_features", self.geo_features, GEO_FEATURES)
         _choice("geo_rot_loss", self.geo_rot_loss, GEO_ROT_LOSSES)
+        _choice("geo_reference", self.geo_reference, GEO_REFERENCES)
         _choice("encoder", self.encoder, ENCODERS)
         _choice("pool", self.pool, POOLS)
         _choice("language", self.language, LANGUAGES)

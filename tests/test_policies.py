@@ -390,7 +390,7 @@ def test_hand_eye_reference_is_the_labels_chordal_mean():
 def test_head_predicts_relative_to_the_reference(rot_loss, tmp_path):
     """A head that outputs zeros predicts exactly the reference pose, with zero loss on a label at
     the reference, even at 180 deg where omega and -omega are the same rotation."""
-    policy = CamVLALite(tiny(geo_rot_loss=rot_loss))
+    policy = CamVLALite(tiny(geo_rot_loss=rot_loss, geo_reference="mean"))
     R_ref = geometry.axis_angle_to_matrix(np.array([np.pi, 0.0, 0.0]))
     t_ref = np.array([0.3, -0.2, 1.1])
     stats = policy.normalization()
@@ -409,6 +409,17 @@ def test_head_predicts_relative_to_the_reference(rot_loss, tmp_path):
     assert float(terms["loss_ext"].detach()) < 1e-9 and float(terms["rot_err_deg"]) < 1e-3
     loaded = CamVLALite.load(policy.save(tmp_path / "p.pt"))
     np.testing.assert_array_equal(loaded.hand_eye_rotation.numpy(), policy.hand_eye_rotation.numpy())
+
+
+def test_identity_reference_ignores_the_labels_mean():
+    policy = CamVLALite(tiny())
+    stats = policy.normalization()
+    stats["hand_eye"] = {
+        "rotation": geometry.axis_angle_to_matrix(np.array([0.0, 0.0, 1.0])),
+        "translation": np.ones(3),
+    }
+    policy.set_normalization(stats)
+    np.testing.assert_array_equal(policy.hand_eye_rotation.numpy(), np.eye(3))
 
 
 def test_checkpoint_without_reference_loads_with_identity(tmp_path):

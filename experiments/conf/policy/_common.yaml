@@ -23,6 +23,9 @@ geo_rotation_only: false
 # one end, where axis-angle labels jump (omega and -omega); the chordal |R - R*|_F^2 is continuous
 # there (10.1 vs 16.0 deg on the synthetic set). geo_rot_loss=axis_angle restores the paper's.
 geo_rot_loss: chordal
+# identity: predict T_base_cam as is (the paper). mean: relative to the training labels' mean pose
+# (tried on Lift: 30.5% vs 52.2% success and 12.3 vs 10.8 deg closed-loop error, one run each).
+geo_reference: identity
 geo_hidden: 1024
 geo_layers: 3
 lambda_ext: 0.1
