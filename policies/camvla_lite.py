@@ -438,8 +438,11 @@ class CamVLALite(nn.Module):
         return {"fused": fused, "tau": tau, "omega": omega}
 
     def _absolute_rotation(self, omega_residual: torch.Tensor) -> torch.Tensor:
-        """``R_ref exp(omega)`` in omega's dtype."""
-        return self.hand_eye_rotation.to(omega_residual.dtype) @ axis_angle_to_matrix_torch(omega_residual)
+        """``R_ref exp(omega)`` in omega's dtype (just ``exp(omega)`` with the identity reference)."""
+        R = axis_angle_to_matrix_torch(omega_residual)
+        if self.config.geo_reference == "identity":
+            return R
+        return self.hand_eye_rotation.to(omega_residual.dtype) @ R
 
     def compute_losses(self, batch: Mapping[str, Any]) -> dict[str, torch.Tensor]:
         """Loss terms and errors as tensors (``loss``, ``loss_act`` and, with a geometric head,
@@ -481,8 +484,11 @@ class CamVLALite(nn.Module):
         R_pred = self._absolute_rotation(omega)
         if self.config.geo_rot_loss == "axis_angle":
             # the paper's |omega - omega*|^2, on the residual about the reference (identity: the paper's)
-            omega_res_gt = matrix_to_axis_angle_torch(self.hand_eye_rotation.transpose(0, 1) @ R_gt)
-            rot_term = ((omega - omega_res_gt) ** 2).sum(-1)
+            if self.config.geo_reference == "identity":
+                omega_target = omega_gt
+            else:
+                omega_target = matrix_to_axis_angle_torch(self.hand_eye_rotation.transpose(0, 1) @ R_gt)
+            rot_term = ((omega - omega_target) ** 2).sum(-1)
         else:
             rot_term = ((R_pred - R_gt) ** 2).sum(dim=(-2, -1))
         terms = {"rot_err_deg": torch.rad2deg(rotation_angle_torch(R_pred.transpose(-1, -2) @ R_gt)).mean().detach()}
