@@ -242,10 +242,13 @@ def _init_worker(policy_path: str, spec_dict: dict, cfg_dict: dict, instruction:
         spec = EnvSpec(**spec_dict)
         if cfg.horizon is not None:
             spec = dataclasses.replace(spec, horizon=int(cfg.horizon))
+        env, predictor = _make_eval_env(spec, policy, cfg, instruction)
         _WORKER.update(
             policy=policy,
+            predictor=predictor,
             cfg=cfg,
-            env=_make_eval_env(spec, policy, cfg, instruction),
+            grid=cfg.grid(),
+            env=env,
             instruction=instruction,
             horizon=int(spec.horizon),
         )
@@ -254,7 +257,13 @@ def _init_worker(policy_path: str, spec_dict: dict, cfg_dict: dict, instruction:
 
 
 def _make_eval_env(spec, policy, cfg: EvalConfig, instruction: str | None = None):
-    """adapter -> camera over the grid (drifting optionally) -> [camera-frame proprio] -> [camera actions]."""
+    """adapter -> camera over the grid (drifting optionally) -> [camera-frame proprio] -> [camera actions].
+
+    Returns:
+        ``(env, predictor)``: the policy whose head's hand-eye is measured (and, for
+        ``hand_eye="predicted"``, executed): ``policy`` itself unless ``cfg.hand_eye_policy`` is set.
+    """
+    predictor = policy
     from wrappers import CameraCentricAction, CameraFrameProprio, RandomizeCameraExtrinsics
 
     pc = policy.config
@@ -269,7 +278,6 @@ def _make_eval_env(spec, policy, cfg: EvalConfig, instruction: str | None = None
         if source == "policy":
             source = "predicted" if pc.hand_eye == "predicted" else "ground_truth"
         if source == "predicted":
-            predictor = policy
             if cfg.hand_eye_policy is not None:  # e.g. the frozen BC head a PPO-tuned policy trained with
                 from policies.camvla_lite import CamVLALite
 
@@ -278,7 +286,6 @@ def _make_eval_env(spec, policy, cfg: EvalConfig, instruction: str | None = None
             if predictor.geometric_head is None:
                 raise ValueError(f"hand_eye='predicted' but variant {predictor.config.variant!r} has no geometric head")
             env = CameraCentricAction(env, hand_eye=predictor.predict_hand_eye)
-            env.hand_eye_predictor = predictor
         elif source == "noisy":
             env = CameraCentricAction(env, hand_eye="noisy", noise_deg=cfg.noise_deg)
         else:
@@ -287,7 +294,7 @@ def _make_eval_env(spec, policy, cfg: EvalConfig, instruction: str | None = None
         raise ValueError(
             f"hand_eye={cfg.hand_eye!r} needs a camera-frame policy; {pc.variant!r} acts in the base frame"
         )
-    return env
+    return env, predictor
 
 
 def _hand_eye_errors(policy, obs, info) -> tuple[float, float]:
@@ -308,7 +315,7 @@ def _run_episode(job: tuple[int, int, str | None]) -> dict[str, Any]:
     start = time.perf_counter()
     obs, info = env.reset(seed=seed, options={"view_index": view_index})
     policy.reset(w["instruction"])
-    predictor = getattr(env, "hand_eye_predictor", policy)
+    predictor = w["predictor"]
     if predictor is not policy:
         predictor.reset(w["instruction"])
     frames = [obs["image"]] if video_path else None
@@ -333,7 +340,7 @@ def _run_episode(job: tuple[int, int, str | None]) -> dict[str, Any]:
         _write_video(video_path, frames, cfg.video_scale)
     return {
         "view_index": view_index,
-        "azimuth_deg": float(cfg.grid()[view_index].azimuth_deg),  # the base view's, when drifting
+        "azimuth_deg": float(w["grid"][view_index].azimuth_deg),  # the base view's, when drifting
         "episode": episode,
         "seed": seed,
         "success": bool(success),

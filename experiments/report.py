@@ -87,51 +87,64 @@ def drop_table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def plot_hand_eye(results: list[dict], path: Path) -> Path | None:
-    with_head = [r for r in results if r["summary"]["rot_err_deg"] is not None]
-    if not with_head:
-        return None
+def _two_panels(path: Path, title: str, xlabel: str, ylabels: tuple[str, str], draw) -> Path:
+    """A 1x2 figure: ``draw(axes)`` plots; then the labels, grids and legends, and the file."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
-    for i, r in enumerate(with_head):
-        az = [v["azimuth_deg"] for v in r["per_view"]]
-        axes[0].plot(az, [v["rot_err_deg"] for v in r["per_view"]], "o-", color=f"C{i}", label=r["policy"]["label"])
-        trans = [v["trans_err_cm"] for v in r["per_view"]]
-        if all(t is not None for t in trans):
-            axes[1].plot(az, trans, "o-", color=f"C{i}", label=r["policy"]["label"])
-    axes[0].set_ylabel("rotation error (deg)")
-    axes[1].set_ylabel("translation error (cm)")
-    for ax in axes:
-        ax.set_xlabel("camera azimuth (deg)")
+    draw(axes)
+    for ax, ylabel in zip(axes, ylabels, strict=True):
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle("hand-eye error of the geometric head in closed-loop rollouts (mean over steps)")
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_hand_eye(results: list[dict], path: Path) -> Path | None:
+    with_head = [r for r in results if r["summary"]["rot_err_deg"] is not None]
+    if not with_head:
+        return None
+
+    def draw(axes):
+        for i, r in enumerate(with_head):
+            az = [v["azimuth_deg"] for v in r["per_view"]]
+            label = r["policy"]["label"]
+            axes[0].plot(az, [v["rot_err_deg"] for v in r["per_view"]], "o-", color=f"C{i}", label=label)
+            trans = [v["trans_err_cm"] for v in r["per_view"]]
+            if all(t is not None for t in trans):
+                axes[1].plot(az, trans, "o-", color=f"C{i}", label=label)
+
+    return _two_panels(
+        path,
+        "hand-eye error of the geometric head in closed-loop rollouts (mean over steps)",
+        "camera azimuth (deg)",
+        ("rotation error (deg)", "translation error (cm)"),
+        draw,
+    )
 
 
 def plot_curves(entries: list[dict], path: Path) -> Path | None:
     entries = [e for e in entries if e["curve"]]
     if not entries:
         return None
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
-    for i, e in enumerate(entries):
-        steps = [int(r["timesteps"]) for r in e["curve"]]
-        success = [float(r["success_rate"]) * 100 if r["success_rate"] else float("nan") for r in e["curve"]]
-        axes[0].plot(steps, success, "-", color=f"C{i}", label=e["name"])
-        axes[1].plot(steps, [float(r["ep_return_mean"]) for r in e["curve"]], "-", color=f"C{i}", label=e["name"])
-    axes[0].set_ylabel("training success (%), last 100 episodes")
-    axes[1].set_ylabel("episode return (shaped), last 100 episodes")
-    for ax in axes:
-        ax.set_xlabel("env steps")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle("PPO fine-tuning: camera-frame vs base-frame actions")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+
+    def draw(axes):
+        for i, e in enumerate(entries):
+            steps = [int(r["timesteps"]) for r in e["curve"]]
+            success = [float(r["success_rate"]) * 100 if r["success_rate"] else float("nan") for r in e["curve"]]
+            axes[0].plot(steps, success, "-", color=f"C{i}", label=e["name"])
+            axes[1].plot(steps, [float(r["ep_return_mean"]) for r in e["curve"]], "-", color=f"C{i}", label=e["name"])
+
+    return _two_panels(
+        path,
+        "PPO fine-tuning: camera-frame vs base-frame actions",
+        "env steps",
+        ("training success (%), last 100 episodes", "episode return (shaped), last 100 episodes"),
+        draw,
+    )
 
 
 def ppo_table(entries: list[dict]) -> str:

@@ -21,21 +21,16 @@ from policies.training import CHECKPOINT_NAME, POLICY_NAME, _StepBatchSampler, t
 from tests.ddp_worker import BATCH, CHECKPOINT_EVERY, STEPS, exact_setup, run_config
 from tests.test_training import SyntheticDemos, config, make_policy
 
-pytestmark = pytest.mark.skipif(
-    not (dist.is_available() and dist.is_gloo_available()), reason="needs torch.distributed with gloo"
-)
+pytestmark = [
+    pytest.mark.skipif(
+        not (dist.is_available() and dist.is_gloo_available()), reason="needs torch.distributed with gloo"
+    ),
+    pytest.mark.usefixtures("one_torch_thread"),
+]
 
 WORKER = Path(__file__).with_name("ddp_worker.py")
 WORLD_SIZE = 2
 RUNS = ("exact", "reference", "killed", "resumed")
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="module")
