@@ -30,6 +30,7 @@ Example:
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
@@ -53,6 +54,7 @@ class View:
         fovy_deg: vertical field of view.
         look_at_offset: offset of the looked-at point from the pivot, world frame (m).
         seen: whether the azimuth is in the training grid (None: not on a grid).
+        radius_scale: multiplies the radius (the canonical one when ``radius`` is None).
     """
 
     azimuth_deg: float = 0.0
@@ -62,6 +64,7 @@ class View:
     fovy_deg: float | None = None
     look_at_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     seen: bool | None = None
+    radius_scale: float = 1.0
 
     def __post_init__(self):
         for name in ("azimuth_deg", "elevation_deg", "radius", "roll_deg", "fovy_deg"):
@@ -72,6 +75,8 @@ class View:
             raise ValueError(f"View.elevation_deg must be in (-90, 90), got {self.elevation_deg}")
         if self.radius is not None and self.radius <= 0:
             raise ValueError(f"View.radius must be > 0, got {self.radius}")
+        if not (np.isfinite(self.radius_scale) and self.radius_scale > 0):
+            raise ValueError(f"View.radius_scale must be a finite number > 0, got {self.radius_scale}")
         if self.fovy_deg is not None and not 0.0 < self.fovy_deg < 180.0:
             raise ValueError(f"View.fovy_deg must be in (0, 180), got {self.fovy_deg}")
         offset = tuple(float(x) for x in self.look_at_offset)
@@ -147,10 +152,11 @@ class Orbit:
         return cls(tuple(pivot.tolist()), azimuth0, elevation, radius, float(fovy_deg), roll0)
 
     def resolve(self, view: View) -> View:
-        """The view with every ``None`` replaced by the canonical value."""
+        """The view with every ``None`` replaced by the canonical value (and ``radius_scale`` applied)."""
         return view.replace(
             elevation_deg=self.elevation_deg if view.elevation_deg is None else view.elevation_deg,
-            radius=self.radius if view.radius is None else view.radius,
+            radius=(self.radius if view.radius is None else view.radius) * view.radius_scale,
+            radius_scale=1.0,
             fovy_deg=self.fovy_deg if view.fovy_deg is None else view.fovy_deg,
         )
 
@@ -200,16 +206,35 @@ class ViewGrid(Sequence):
 
     @classmethod
     def named(cls, name: str) -> ViewGrid:
-        """A grid by name: ``train15/30/45``, ``test`` (5-deg vs train15), ``test_vs_trainN``, ``canonical``."""
-        if name == "canonical":
-            return cls([View(seen=True)], name="canonical")
-        if name.startswith("train") and name[5:].isdigit():
-            return cls.train(int(name[5:]))
-        if name == "test":
-            return cls.test()
-        if name.startswith("test_vs_train") and name[13:].isdigit():
-            return cls.test(train_interval_deg=int(name[13:]))
-        raise ValueError(f"unknown view grid {name!r}; use train15/train30/train45, test, test_vs_trainN or canonical")
+        """A grid by name: ``train15/30/45``, ``test`` (5-deg vs train15), ``test_vs_trainN``, ``canonical``.
+
+        Off the training orbit: a suffix ``_el<deg>`` moves every view of the grid to that elevation,
+        ``_r<scale>`` scales its distance from the pivot (``train15_el25``, ``test_vs_train15_r0.8``:
+        80% of the canonical radius); the seen marks keep meaning "a training azimuth".
+        """
+        match = _GRID_NAME.fullmatch(name) if isinstance(name, str) else None
+        if match is None:
+            raise ValueError(
+                f"unknown view grid {name!r}; use train15/train30/train45, test, test_vs_trainN or canonical, "
+                f"optionally with _el<deg> and/or _r<radius scale> (e.g. train15_el25, train15_r0.8)"
+            )
+        base, elevation, radius = match.group("base", "el", "r")
+        if base == "canonical":
+            grid = cls([View(seen=True)], name="canonical")
+        elif base == "test":
+            grid = cls.test()
+        elif base.startswith("test_vs_train"):
+            grid = cls.test(train_interval_deg=int(base[13:]))
+        else:
+            grid = cls.train(int(base[5:]))
+        if elevation is None and radius is None:
+            return grid
+        changes = {}
+        if elevation is not None:
+            changes["elevation_deg"] = float(elevation)
+        if radius is not None:
+            changes["radius_scale"] = float(radius)
+        return cls([v.replace(**changes) for v in grid], name=name)
 
     def __getitem__(self, index):
         return self.views[index]
@@ -230,6 +255,11 @@ class ViewGrid(Sequence):
     @property
     def unseen(self) -> list[View]:
         return [v for v in self.views if v.seen is False]
+
+
+_GRID_NAME = re.compile(
+    r"(?P<base>canonical|test|test_vs_train\d+|train\d+)(?:_el(?P<el>-?\d+(?:\.\d+)?))?(?:_r(?P<r>\d+(?:\.\d+)?))?"
+)
 
 
 def _azimuths(step_deg: float, span_deg: float) -> list[float]:

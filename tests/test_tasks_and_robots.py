@@ -10,6 +10,11 @@ from camvla_suite.views import ViewGrid
 pytestmark = pytest.mark.robosuite
 
 TASKS = ["Lift", "Stack", "PickPlaceCan", "Door", "NutAssemblySquare", "Wipe"]
+#: The off-orbit grids of the ``off_orbit`` ablation (experiments/conf/ablation/off_orbit.yaml):
+#: lower and higher elevation, 90% and 125% of the canonical distance.
+OFF_ORBIT = ["train15_el25", "train15_el60", "train15_r0.9", "train15_r1.25"]
+#: Door's gripper is near the image edge on the orbit already: 90% of the radius crops it at -15 deg.
+TOO_CLOSE = {"Door": {"train15_r0.9"}}
 
 
 def _points_of_interest(adapter):
@@ -28,7 +33,8 @@ def _points_of_interest(adapter):
 
 
 @pytest.mark.parametrize("task", TASKS)
-def test_test_grid_keeps_objects_and_gripper_in_frame(task):
+def test_test_grids_keep_objects_and_gripper_in_frame(task):
+    """The 5-deg test grid and the off-orbit grids (other elevation, other radius)."""
     env = camvla_suite.make_env(task, image_size=84)
     env.reset(seed=0)
     adapter = env.unwrapped
@@ -36,13 +42,14 @@ def test_test_grid_keeps_objects_and_gripper_in_frame(task):
     points = _points_of_interest(adapter)
     names, world = list(points), np.array(list(points.values()))
     margin = 2.0  # pixels
-    for view in ViewGrid.test():
+    views = [v for grid in ["test", *OFF_ORBIT] if grid not in TOO_CLOSE.get(task, ()) for v in ViewGrid.named(grid)]
+    for view in views:
         T_world_cam, fovy = orbit.camera_pose(view)
         K = geometry.intrinsics_from_fovy(fovy, 84, 84)
         uv, depth = geometry.project_points(K, geometry.pose_inverse(T_world_cam), world)
         inside = (depth > 0) & np.all((uv >= margin) & (uv <= 84 - margin), axis=1)
         missing = [n for n, i in zip(names, inside, strict=True) if not i]
-        assert not missing, f"{task} azimuth {view.azimuth_deg}: out of frame: {missing}"
+        assert not missing, f"{task} {view}: out of frame: {missing}"
     env.close()
 
 

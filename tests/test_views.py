@@ -33,6 +33,26 @@ def test_train_and_test_grids():
         ViewGrid.train(20)
     with pytest.raises(ValueError, match="unknown view grid 'side'"):
         ViewGrid.named("side")
+    with pytest.raises(ValueError, match="unknown view grid 'train15_el'"):
+        ViewGrid.named("train15_el")
+
+
+def test_off_orbit_grids(orbit):
+    low = ViewGrid.named("train30_el25")
+    assert low.name == "train30_el25" and len(low) == 7 and all(v.seen for v in low)
+    assert all(orbit.resolve(v).elevation_deg == 25.0 for v in low)
+    far = ViewGrid.named("test_vs_train15_r1.25")
+    assert len(far) == 37 and len(far.seen) == 13
+    for view in far:  # 125% of the canonical distance from the pivot, same direction
+        T_far, _ = orbit.camera_pose(view)
+        T_on, _ = orbit.camera_pose(view.replace(radius_scale=1.0))
+        pivot = np.asarray(orbit.pivot)
+        np.testing.assert_allclose(T_far[:3, 3] - pivot, 1.25 * (T_on[:3, 3] - pivot), atol=1e-12)
+        np.testing.assert_allclose(T_far[:3, :3], T_on[:3, :3], atol=1e-12)
+    both = ViewGrid.named("canonical_el60_r0.9")
+    assert orbit.resolve(both[0]).radius == pytest.approx(0.9 * orbit.radius)
+    with pytest.raises(ValueError, match="radius_scale must be a finite number > 0, got 0.0"):
+        View(radius_scale=0.0)
 
 
 def test_azimuth_zero_reproduces_canonical_camera(orbit):
