@@ -706,8 +706,14 @@ class CamVLALite(nn.Module):
         checkpoint = torch.load(Path(path), map_location=map_location, weights_only=True)
         if not isinstance(checkpoint, dict) or checkpoint.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"{path} is not a CamVLA-lite checkpoint (format {CHECKPOINT_FORMAT!r})")
+        config = dict(checkpoint["config"])
+        state = checkpoint["state_dict"]
+        if "geo_reference" not in config and "hand_eye_rotation" in state:
+            # saved while the reference pose was always on (before geo_reference existed)
+            identity = torch.equal(state["hand_eye_rotation"], torch.eye(3)) and not state["hand_eye_translation"].any()
+            config["geo_reference"] = "identity" if identity else "mean"
         policy = cls(
-            PolicyConfig.from_dict(checkpoint["config"]),
+            PolicyConfig.from_dict(config),
             text_encoder=text_encoder,
             instruction_cache=InstructionEmbedding.cache_from_state(checkpoint["instruction_cache"]),
         )

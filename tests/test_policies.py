@@ -403,6 +403,13 @@ def test_head_predicts_relative_to_the_reference(rot_loss, tmp_path):
     assert float(terms["loss_ext"].detach()) < 1e-9 and float(terms["rot_err_deg"]) < 1e-3
     loaded = CamVLALite.load(policy.save(tmp_path / "p.pt"))
     np.testing.assert_array_equal(loaded.hand_eye_rotation.numpy(), policy.hand_eye_rotation.numpy())
+    # saved while the reference was always on: no geo_reference in the config, a non-identity buffer
+    checkpoint = torch.load(tmp_path / "p.pt", weights_only=True)
+    del checkpoint["config"]["geo_reference"]
+    torch.save(checkpoint, tmp_path / "old.pt")
+    old = CamVLALite.load(tmp_path / "old.pt")
+    assert old.config.geo_reference == "mean"
+    np.testing.assert_allclose(old.predict(b)["R_base_cam"].numpy(), out["R_base_cam"].numpy(), atol=1e-7)
 
 
 def test_identity_reference_ignores_the_labels_mean():
