@@ -8,6 +8,7 @@ Usage:
     python experiments/bc.py env=Lift resume=true           # continue a killed run
     python experiments/bc.py tasks=[Lift,Stack]             # one multi-task policy
     torchrun --nproc_per_node=2 experiments/bc.py env=Lift  # data-parallel training
+    python experiments/bc.py -m +ablation=density           # one of the paper's ablations (conf/ablation/)
 
 Steps (each skipped when its output already exists):
 1. collect ``data.n_demos`` expert demos per task (``data/<task>_<robot>_n<N>.hdf5``, shared by runs);
@@ -16,6 +17,12 @@ Steps (each skipped when its output already exists):
 4. evaluate on the 5-deg test grid, seen/unseen against the training interval (``.../eval``:
    results.json, per_view.csv, success_vs_azimuth.png, videos/);
 5. print the results table and write it to ``.../results.md``; ``run.json`` records everything.
+
+Runs are named after their variant plus every ablation option that differs from the default
+(``camvla-fused-detach``, ``baseline-train30``, ``camvla_dagger-noise5``; see :func:`run_name`).
+A run whose training recipe matches a finished run's (same data, views, network and optimisation;
+only the execution-time hand-eye source or evaluation differs, e.g. CamVLA and CamVLA-dagger) takes
+that run's weights instead of training again (``reuse_training``; run.json records the source).
 """
 
 import os
@@ -43,6 +50,74 @@ def variant_name(policy_cfg: dict) -> str:
         if all(policy_cfg[k] == preset[k] for k in keys):
             return name
     return policy_cfg["variant"]
+
+
+#: PolicyConfig fields that change how a trained policy is executed, not what training computes.
+EXECUTION_ONLY = ("variant", "hand_eye", "hand_eye_refresh", "n_action_steps")
+#: TrainConfig fields that change only logging and checkpoint cadence.
+BOOKKEEPING = ("checkpoint_every", "log_every", "eval_every")
+
+
+def run_name(cfg: DictConfig, policy_cfg: dict) -> str:
+    """The variant, then a tag for each ablation option away from its default, joined by ``-``:
+    ``camvla-rotonly``, ``camvla-fused-detach``, ``baseline-train30``, ``camvla_dagger-noise5``,
+    ``camvla-drift``, ``camvla-train15_el25`` (evaluated on that grid)."""
+    tags = [variant_name(policy_cfg)]
+    tags += [tag for key, tag in (("geo_rotation_only", "rotonly"), ("geo_detach", "detach")) if policy_cfg.get(key)]
+    if policy_cfg.get("geo_features", "encoder") != "encoder":
+        tags.insert(1, str(policy_cfg["geo_features"]))
+    if policy_cfg.get("geo_reference", "identity") != "identity":
+        tags.append(f"{policy_cfg['geo_reference']}ref")
+    if cfg.data.train_views != "train15":
+        tags.append(str(cfg.data.train_views))
+    if cfg.eval.hand_eye == "noisy":
+        tags.append(f"noise{float(cfg.eval.noise_deg):g}")
+    elif cfg.eval.hand_eye != "policy":
+        tags.append(f"exec_{cfg.eval.hand_eye}")
+    if cfg.eval.drift:
+        tags.append("drift")
+    if cfg.eval.views is not None:
+        tags.append(str(cfg.eval.views) if isinstance(cfg.eval.views, str) else "custom_views")
+    return "-".join(tags)
+
+
+def training_key(config: dict) -> str:
+    """What a run's weights depend on, from its resolved config (``run.json["config"]``): demos,
+    views, network, optimisation and seed, with defaults filled in (so runs saved before an option
+    existed still match) and without the execution-only and bookkeeping fields."""
+    import json
+
+    from policies import PolicyConfig
+
+    policy = PolicyConfig.from_dict(config["policy"]).to_dict()
+    for key in (*EXECUTION_ONLY, "instructions"):
+        policy.pop(key, None)
+    train = {k: v for k, v in config["train"].items() if k not in BOOKKEEPING}
+    data = {k: config["data"][k] for k in ("n_demos", "seed", "noise", "path", "train_views")}
+    key = {"policy": policy, "train": train, "data": data, "seed": config["seed"], "env": config["env"]}
+    key["tasks"] = config.get("tasks")
+    return json.dumps(key, sort_keys=True, default=str)
+
+
+def find_trained_run(cfg: DictConfig, run_dir: Path) -> Path | None:
+    """A finished run under ``cfg.reuse_roots`` whose :func:`training_key` equals this config's."""
+    import json
+
+    wanted = training_key(OmegaConf.to_container(cfg, resolve=True))
+    roots = sorted({Path(hydra.utils.to_absolute_path(str(r))).resolve() for r in cfg.reuse_roots})
+    roots = [r for r in roots if not any(o != r and o in r.parents for o in roots)]  # each folder once
+    for root in roots:
+        for path in sorted(root.rglob("run.json")):
+            other = path.parent
+            if other.resolve() == run_dir.resolve() or not (other / "train" / "policy.pt").is_file():
+                continue
+            try:
+                config = json.loads(path.read_text())["config"]
+                if training_key(config) == wanted:
+                    return other
+            except (KeyError, ValueError, TypeError):  # a foreign or older run.json: not a match
+                continue
+    return None
 
 
 def apply_debug(cfg: DictConfig, overrides: list[str]) -> DictConfig:
@@ -164,12 +239,16 @@ def main(cfg: DictConfig) -> dict:
     setup_logging()
     cfg = apply_debug(cfg, list(HydraConfig.get().overrides.task))
     policy_dict = OmegaConf.to_container(cfg.policy, resolve=True)
-    variant = variant_name(policy_dict)
-    policy_dict["variant"] = variant
-    name = cfg.name or variant
+    policy_dict["variant"] = variant_name(policy_dict)
+    name = cfg.name or run_name(cfg, policy_dict)
     envs = task_envs(cfg)
     group = envs[0].task if len(envs) == 1 else "+".join(e.task for e in envs)
     run_dir = Path(hydra.utils.to_absolute_path(cfg.out_root)) / f"{group}_{envs[0].robot}" / name
+    if (run_dir / "run.json").is_file() and cfg.skip_done and not (cfg.resume or cfg.overwrite):
+        import json
+
+        log.info("%s is finished (skip_done=true): nothing to do", run_dir)
+        return {"run_dir": str(run_dir), "summary": json.loads((run_dir / "run.json").read_text())["summary"]}
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
     if distributed:  # torchrun: one process per device; rank 0 prepares the data, all train
         import torch
@@ -213,30 +292,46 @@ def _rendered(cfg, env):
 
 def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
     """Train on every task's demos, then (rank 0) evaluate per task and write the tables."""
+    import json
+
     from camvla_suite.data.demos import open_demos, read_spec
     from camvla_suite.evaluation import evaluate, format_table, plot_success_vs_azimuth
     from camvla_suite.logs import write_json
     from policies import CamVLALite, PolicyConfig, TrainConfig, train
     from policies.training import CHECKPOINT_NAME, POLICY_NAME
 
-    train_ds, valid_ds, instructions = build_datasets(cfg, data)
-    policy_cfg = PolicyConfig(**{**policy_dict, "instructions": tuple(dict.fromkeys(instructions))})
-    policy = CamVLALite(policy_cfg)
-    train_cfg = TrainConfig(
-        **OmegaConf.to_container(cfg.train, resolve=True), seed=cfg.seed, device=cfg.device, out_dir=run_dir / "train"
-    )
     resume = bool(cfg.resume) and (run_dir / "train" / CHECKPOINT_NAME).is_file()
-    log.info(
-        "%s: %d train / %d valid samples, %s params, %d steps",
-        name,
-        len(train_ds),
-        len(valid_ds),
-        f"{policy.parameter_counts()['total']:,}",
-        train_cfg.steps,
-    )
-    train_metrics = train(policy, train_ds, train_cfg, valid_dataset=valid_ds, resume=resume)
-    if not is_rank_zero():
-        return {}
+    source = None
+    if (run_dir / "train" / "reused.json").is_file():  # resume=true on a run that took another's weights
+        source = Path(json.loads((run_dir / "train" / "reused.json").read_text())["from"])
+    elif cfg.reuse_training and not resume and not (run_dir / "train" / POLICY_NAME).is_file():
+        source = find_trained_run(cfg, run_dir)
+    if source is not None:
+        if not is_rank_zero():
+            return {}
+        instructions = [demo_instruction(path) for path, _ in data]
+        policy_cfg, train_metrics = reuse_weights(source, policy_dict, run_dir / "train")
+    else:
+        train_ds, valid_ds, instructions = build_datasets(cfg, data)
+        policy_cfg = PolicyConfig(**{**policy_dict, "instructions": tuple(dict.fromkeys(instructions))})
+        policy = CamVLALite(policy_cfg)
+        train_cfg = TrainConfig(
+            **OmegaConf.to_container(cfg.train, resolve=True),
+            seed=cfg.seed,
+            device=cfg.device,
+            out_dir=run_dir / "train",
+        )
+        log.info(
+            "%s: %d train / %d valid samples, %s params, %d steps",
+            name,
+            len(train_ds),
+            len(valid_ds),
+            f"{policy.parameter_counts()['total']:,}",
+            train_cfg.steps,
+        )
+        train_metrics = train(policy, train_ds, train_cfg, valid_dataset=valid_ds, resume=resume)
+        if not is_rank_zero():
+            return {}
     policy_path = run_dir / "train" / POLICY_NAME
     results = []
     for env, (path, _), instruction in zip(envs, data, instructions, strict=True):
@@ -258,7 +353,7 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
     table = format_table(results)
     header = (
         f"{' + '.join(e.task for e in envs)} / {envs[0].robot}: {cfg.data.n_demos} demos x "
-        f"{len(data[0][1])} views ({cfg.data.train_views}), {train_cfg.steps} steps of batch {train_cfg.batch_size}; "
+        f"{len(data[0][1])} views ({cfg.data.train_views}), {cfg.train.steps} steps of batch {cfg.train.batch_size}; "
         f"{results[0]['summary']['views']} test views x {cfg.eval.episodes} episodes"
     )
     (run_dir / "results.md").write_text(f"{header}\n\n{table}\n")
@@ -272,11 +367,37 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
             "views": [[str(v) for v in views] for _, views in data],
             "train_azimuths": train_azimuths(cfg),
             "train": train_metrics,
+            "train_reused_from": None if source is None else str(source),
             "summary": {r["policy"]["label"]: r["summary"] for r in results},
         },
     )
     print(f"\n{header}\n\n{table}\n\nrun folder: {run_dir}")
     return {"run_dir": str(run_dir), "results": results}
+
+
+def demo_instruction(path: Path) -> str:
+    from camvla_suite.data.demos import open_demos
+
+    with open_demos(path) as f:
+        return str(f["data"].attrs["instruction"])
+
+
+def reuse_weights(source: Path, policy_dict: dict, train_dir: Path):
+    """Copy a finished run's weights into ``train_dir`` with this run's execution options
+    (hand-eye source, chunk execution); returns ``(policy config, the source's training metrics)``."""
+    import json
+
+    from camvla_suite.logs import write_json
+    from policies import CamVLALite
+    from policies.training import POLICY_NAME
+
+    policy = CamVLALite.load(source / "train" / POLICY_NAME)
+    policy.config = policy.config.replace(**{k: policy_dict[k] for k in EXECUTION_ONLY})
+    policy.save(train_dir / POLICY_NAME)
+    metrics = json.loads((source / "run.json").read_text())["train"]
+    write_json(train_dir / "reused.json", {"from": str(source), "train": metrics})
+    log.info("training recipe matches %s: evaluating its weights (reuse_training=false trains anew)", source)
+    return policy.config, metrics
 
 
 if __name__ == "__main__":

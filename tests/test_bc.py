@@ -18,12 +18,13 @@ def run_bc(tmp_path: Path, *overrides: str, check: bool = True) -> subprocess.Co
     cmd = [
         sys.executable,
         str(ROOT / "experiments" / "bc.py"),
+        *(o for o in overrides if o.startswith("-")),  # Hydra's flags (-m) before the overrides
         "debug=true",
         f"out_root={tmp_path / 'runs'}",
         f"data.path={tmp_path / 'data' / 'lift.hdf5'}",
         f"hydra.run.dir={tmp_path / 'hydra'}",
         "eval.progress=false",
-        *overrides,
+        *(o for o in overrides if not o.startswith("-")),
     ]
     env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=600)

@@ -4,6 +4,7 @@
 # python experiments/bc.py env=Lift policy.state_frame=camera        (CamVLA-star)
 # python experiments/bc.py env=Lift debug=true                       (tiny smoke run, ~2 min)
 # python experiments/bc.py env=Lift +profile=paper                   (paper-sized, for a GPU)
+# python experiments/bc.py -m +ablation=variants                     (a paper ablation: conf/ablation/*.yaml)
 # torchrun --nproc_per_node=2 experiments/bc.py env=Lift             (DDP)
 defaults:
   - env: Lift
@@ -15,6 +16,9 @@ seed: 0                 # seeds training; the demos and evaluation have their ow
 device: auto            # auto / cpu / cuda / cuda:1
 resume: false           # continue the run in out_dir (a finished run is re-evaluated only)
 overwrite: false        # delete an existing run folder of the same name first
+skip_done: false        # a finished run (run.json exists) is left as it is: re-running a sweep does only what is missing
+reuse_training: true    # take the weights of a finished run with the same training recipe (see bc.py's docstring)
+reuse_roots: [outputs, "${out_root}"]  # where to look for such runs
 debug: false            # tiny sizes for a smoke test (see `debug_sizes`)
 out_root: outputs/bc    # runs go to ${out_root}/<task>_<robot>/<name>
 tasks: null             # multi-task: a list of env names, e.g. [Lift,Stack]; null = just `env`
@@ -61,5 +65,8 @@ debug_sizes:            # applied on top when debug=true
 hydra:
   run:
     dir: ${out_root}/hydra/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:                # -m (multirun, e.g. +ablation=...): the local launcher runs the jobs one after another;
+    dir: ${out_root}/multirun/${now:%Y-%m-%d_%H-%M-%S}   # hydra/launcher=submitit_slurm sends them to a cluster
+    subdir: ${hydra.job.num}
   job:
     chdir: false
