@@ -1,11 +1,12 @@
 """Regenerate ``reports/`` from finished runs, without retraining or re-evaluating.
 
 Usage:
-    python experiments/report.py                       # reads outputs/bc and outputs/ppo
-    python experiments/report.py --bc outputs/bc --ppo outputs/ppo --out reports
+    python experiments/report.py              # reads outputs/bc, outputs/ablations and outputs/ppo
+    python experiments/report.py --bc outputs/bc --ablations outputs/ablations --ppo outputs/ppo --out reports
 
-Reads every ``<bc>/<task>_<robot>/<run>/eval/results.json`` and every
-``<ppo>/<task>_<robot>/<run>/{eval_before,eval_after}/results.json`` + ``learning_curve.csv``, and
+Reads every ``<bc>/<task>_<robot>/<run>/eval/results.json``, the evaluation-only ablations under
+``<ablations>/{noise,drift,off_orbit}/<task>_<robot>/<run>/`` and every
+``<ppo>/<task>_<robot>/<run>/eval_{before,start,after}/results.json`` + ``learning_curve.csv``, and
 writes ``<out>/README.md`` (one page linking every table and plot) with:
 
 - per task, the BC table (success seen / unseen, relative drop, hand-eye errors) and a plot of
@@ -13,7 +14,12 @@ writes ``<out>/README.md`` (one page linking every table and plot) with:
 - per task, the paper's Table 5: relative drop per training interval, for each variant;
 - per task, the hand-eye rotation / translation error vs azimuth of the variants with a head;
 - PPO: success before and after fine-tuning per action frame, and the learning curves (success
-  and return vs env steps) of every run on one figure.
+  and return vs env steps) of every run on one figure;
+
+and one page per ablation of ``experiments/conf/ablation/`` (a markdown table and a PNG each):
+``variants.md`` (Table 6), ``density.md`` (Table 4, with Table 5 per interval), ``multitask.md``
+(Table 1), ``noise.md``, ``pose_features.md``, ``drift.md`` and ``off_orbit.md``. A page whose runs
+are missing says which, and the command that completes them.
 """
 
 from __future__ import annotations
@@ -30,7 +36,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import report_ablations as ablations  # noqa: E402
 
 from camvla_suite.evaluation import format_table, plot_success_vs_azimuth  # noqa: E402
 
@@ -54,9 +60,10 @@ def load_bc(root: Path) -> dict[str, list[dict]]:
 def load_ppo(root: Path) -> dict[str, list[dict]]:
     runs = defaultdict(list)
     for run in sorted(p for p in root.glob("*/*") if (p / "eval_after" / "results.json").is_file()):
-        entry = {"name": run.name, "after": json.loads((run / "eval_after" / "results.json").read_text())}
-        before = run / "eval_before" / "results.json"
-        entry["before"] = json.loads(before.read_text()) if before.is_file() else None
+        entry = {"name": run.name}
+        for stage in ("before", "start", "after"):
+            path = run / f"eval_{stage}" / "results.json"
+            entry[stage] = json.loads(path.read_text()) if path.is_file() else None
         curve = run / "learning_curve.csv"
         entry["curve"] = list(csv.DictReader(open(curve))) if curve.is_file() else []
         runs[run.parent.name].append(entry)
@@ -88,19 +95,15 @@ def drop_table(results: list[dict]) -> str:
 
 
 def _two_panels(path: Path, title: str, xlabel: str, ylabels: tuple[str, str], draw) -> Path:
-    """A 1x2 figure: ``draw(axes)`` plots; then the labels, grids and legends, and the file."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
-    draw(axes)
-    for ax, ylabel in zip(axes, ylabels, strict=True):
-        ax.set_xlabel(xlabel)
-        ax.set_ylabel(ylabel)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    """A 1x2 figure: ``draw(axes)`` plots; then the axis labels (grids, legends: :func:`ablations.figure`)."""
+
+    def labelled(axes):
+        draw(axes)
+        for ax, ylabel in zip(axes, ylabels, strict=True):
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel(ylabel)
+
+    return ablations.figure(path, 2, labelled, title)
 
 
 def plot_hand_eye(results: list[dict], path: Path) -> Path | None:
@@ -148,27 +151,61 @@ def plot_curves(entries: list[dict], path: Path) -> Path | None:
 
 
 def ppo_table(entries: list[dict]) -> str:
+    """Success seen / unseen of the BC policy as trained (chunks of k), of PPO's starting point (the
+    same weights re-planning every step) and after fine-tuning."""
     lines = [
-        "| run | action frame | seen before | unseen before | seen after | unseen after | env steps |",
-        "|---|---|---|---|---|---|---|",
+        "| run | action frame | before: BC, k-step chunks | start: BC, every step | after PPO | env steps |",
+        "|---|---|---|---|---|---|",
     ]
+
+    def cell(res):
+        return (
+            "n/a"
+            if res is None
+            else f"{_pct(res['summary']['success_seen'])}% / {_pct(res['summary']['success_unseen'])}%"
+        )
+
     for e in entries:
-        b = e["before"]["summary"] if e["before"] else {"success_seen": None, "success_unseen": None}
-        a = e["after"]["summary"]
         steps = e["curve"][-1]["timesteps"] if e["curve"] else "n/a"
         frame = e["after"]["policy"]["action_frame"]
         lines.append(
-            f"| {e['name']} | {frame} | {_pct(b['success_seen'])}% | {_pct(b['success_unseen'])}% | "
-            f"{_pct(a['success_seen'])}% | {_pct(a['success_unseen'])}% | {steps} |"
+            f"| {e['name']} | {frame} | {cell(e['before'])} | {cell(e['start'])} | {cell(e['after'])} | {steps} |"
         )
-    return "\n".join(lines)
+    return "\n".join(lines) + "\n\nEach cell: success on seen / unseen views."
 
 
-def write_report(bc_root: Path, ppo_root: Path, out: Path) -> Path:
+def _by_run(groups: dict[str, list[dict]]) -> dict[str, dict[str, dict]]:
+    return {group: {r["_run"]: r for r in results} for group, results in groups.items()}
+
+
+def write_report(bc_root: Path, ppo_root: Path, out: Path, ablations_root: Path | None = None) -> Path:
+    """Write ``out/README.md`` and the ablation pages it links; returns the index's path."""
     out.mkdir(parents=True, exist_ok=True)
     page = ["# camvla_suite results", "", "Regenerated by `python experiments/report.py` from finished runs.", ""]
-    for group, results in load_bc(bc_root).items():
-        r0 = results[0]
+    bc_groups = load_bc(bc_root)
+    bc = _by_run(bc_groups)
+    extra = {name: {} for name in ("noise", "drift", "off_orbit")}
+    if ablations_root is not None:
+        extra = {name: _by_run(load_bc(ablations_root / name)) for name in extra}
+    pages = {
+        "variants.md": ablations.variants_page(bc, out, plot_success_vs_azimuth),
+        "density.md": ablations.density_page(bc, out, drop_table),
+        "multitask.md": ablations.multitask_page(bc, out),
+        "noise.md": ablations.noise_page(extra["noise"], bc, out),
+        "pose_features.md": ablations.pose_features_page(bc, out),
+        "drift.md": ablations.drift_page(extra["drift"], bc, out),
+        "off_orbit.md": ablations.off_orbit_page(extra["off_orbit"], bc, out),
+    }
+    written = {name: text for name, text in pages.items() if text is not None}
+    for name, text in written.items():
+        (out / name).write_text(text)
+    if written:
+        page += ["## Ablations", ""]
+        page += [f"- [{text.splitlines()[0].lstrip('# ')}]({name})" for name, text in written.items()]
+        page += [""]
+    for group, results in bc_groups.items():
+        main_runs = [r for r in results if "-" not in r["_run"]]  # the ablation pages show the others
+        r0 = main_runs[0]
         eps = r0["per_view"][0]["episodes"] if r0["per_view"] else 0
         page += [
             f"## Behaviour cloning: {group}",
@@ -176,13 +213,13 @@ def write_report(bc_root: Path, ppo_root: Path, out: Path) -> Path:
             f"{r0['summary']['views']} test views ({r0['summary']['views_seen']} seen in training, "
             f"{r0['summary']['views_unseen']} unseen) x {eps} episodes; means are over views.",
             "",
-            format_table(results),
+            format_table(main_runs),
             "",
         ]
-        plot = plot_success_vs_azimuth(results, out / f"bc_{group}_success_vs_azimuth.png")
+        plot = plot_success_vs_azimuth(main_runs, out / f"bc_{group}_success_vs_azimuth.png")
         page += [f"![success vs azimuth]({plot.name})", ""]
-        page += [f"### Relative drop per training interval ({group}; paper Table 5)", "", drop_table(results), ""]
-        he = plot_hand_eye(results, out / f"bc_{group}_hand_eye_error.png")
+        page += [f"### Relative drop per training interval ({group}; paper Table 5)", "", drop_table(main_runs), ""]
+        he = plot_hand_eye(main_runs, out / f"bc_{group}_hand_eye_error.png")
         if he is not None:
             page += [f"### Hand-eye error vs azimuth ({group})", "", f"![hand-eye error]({he.name})", ""]
     for group, entries in load_ppo(ppo_root).items():
@@ -198,10 +235,11 @@ def write_report(bc_root: Path, ppo_root: Path, out: Path) -> Path:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--bc", default="outputs/bc", type=Path)
+    parser.add_argument("--ablations", default="outputs/ablations", type=Path)
     parser.add_argument("--ppo", default="outputs/ppo", type=Path)
     parser.add_argument("--out", default="reports", type=Path)
     args = parser.parse_args(argv)
-    print(f"wrote {write_report(args.bc, args.ppo, args.out)}")
+    print(f"wrote {write_report(args.bc, args.ppo, args.out, args.ablations)}")
 
 
 if __name__ == "__main__":

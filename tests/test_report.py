@@ -12,11 +12,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 import report  # noqa: E402
 
 
-def fake_results(label: str, success_of, with_head: bool) -> dict:
-    grid = ViewGrid.test(train_interval_deg=45, step_deg=15)
+def fake_results(label: str, success_of, with_head: bool, grid=None, **config) -> dict:
+    grid = grid or ViewGrid.test(train_interval_deg=45, step_deg=15)
     episodes = [
         {
             "view_index": i,
+            "azimuth_deg": v.azimuth_deg,
+            "seed": 1_000_000 + ep,
             "success": ep < round(4 * success_of(v.azimuth_deg)),
             "length": 50,
             "rot_err_deg": 3.0 if with_head else None,
@@ -33,7 +35,9 @@ def fake_results(label: str, success_of, with_head: bool) -> dict:
             "action_frame": action_frame,
         },
         "env": {"task": "Lift"},
+        "config": {"noise_deg": 0.0, "drift_amplitude_deg": 10.0, **config},
         "train_azimuths": [v.azimuth_deg for v in grid.seen],
+        "episodes": episodes,
         **summarize(episodes, grid, [v.azimuth_deg for v in grid.seen]),
     }
 
@@ -64,7 +68,7 @@ def test_report_from_fake_runs(tmp_path):
     assert page.index("| baseline | none | 100.0% | 50.0% | 50.0% |") < page.index("| camvla | predicted | 75.0% |")
     # Table 5: the baseline drops by half inside every interval, CamVLA not at all
     assert "| [-90, -45] | 100.0 | 50.0 | 50.0 | 75.0 | 75.0 | 0.0 |" in page
-    assert "| camera_bc | camera | 50.0% | 50.0% | 75.0% | 75.0% | 1024 |" in page
+    assert "| camera_bc | camera | 50.0% / 50.0% | n/a | 75.0% / 75.0% | 1024 |" in page
     for png in (
         "bc_Lift_Panda_success_vs_azimuth.png",
         "bc_Lift_Panda_hand_eye_error.png",
@@ -72,3 +76,75 @@ def test_report_from_fake_runs(tmp_path):
     ):
         assert f"]({png})" in page
         assert (tmp_path / "reports" / png).stat().st_size > 5000
+
+
+def test_ablation_pages_from_fake_runs(tmp_path):
+    bc, ab = tmp_path / "bc", tmp_path / "ablations"
+    lift = bc / "Lift_Panda"
+    for name, success, head in (
+        ("baseline", 0.5, False),
+        ("camvla", 0.75, True),
+        ("camvla_dagger", 1.0, True),
+        ("baseline-train30", 0.25, False),
+        ("camvla-train30", 0.5, True),
+        ("camvla-rotonly", 0.25, True),
+    ):
+        write(lift / name / "eval" / "results.json", fake_results(name, lambda a, s=success: s, with_head=head))
+    for name, success in (("baseline", 0.25), ("camvla", 0.5)):
+        write(
+            bc / "Stack_Panda" / name / "eval" / "results.json",
+            fake_results(name, lambda a, s=success: s, name != "baseline"),
+        )
+    train45 = ViewGrid.train(45)
+    for noise, success in ((0, 1.0), (10, 0.75), (20, 0.25)):
+        name = f"camvla_dagger-noise{noise}-train45"
+        res = fake_results(name, lambda a, s=success: s, True, grid=train45, noise_deg=float(noise))
+        write(ab / "noise" / "Lift_Panda" / name / "eval" / "results.json", res)
+    drift = fake_results("camvla-drift", lambda a: 0.25, True)
+    write(ab / "drift" / "Lift_Panda" / "camvla-drift" / "eval" / "results.json", drift)
+    off = fake_results("camvla-train15_el25", lambda a: 0.5, True, grid=train45)
+    write(ab / "off_orbit" / "Lift_Panda" / "camvla-train15_el25" / "eval" / "results.json", off)
+
+    out = tmp_path / "reports"
+    index = report.write_report(bc, tmp_path / "ppo", out, ab).read_text()
+    pages = {p.name: p.read_text() for p in out.glob("*.md") if p.name != "README.md"}
+    assert set(pages) == {
+        "variants.md",
+        "density.md",
+        "multitask.md",
+        "noise.md",
+        "pose_features.md",
+        "drift.md",
+        "off_orbit.md",
+    }
+    for name in pages:
+        assert f"]({name})" in index
+    # the main BC table leaves the ablation runs to their pages
+    assert "| camvla-train30 |" not in index and "| camvla_dagger | ground_truth |" not in index.replace(
+        "predicted", ""
+    )
+    assert "| camvla_dagger | base | camera | predicted | 100.0% | 100.0% |" in pages["variants.md"]
+    assert "Not run yet: camvla_star, camvla_ddagger." in pages["variants.md"]
+    assert "| 30 deg | camvla | 50.0% | 50.0% |" in pages["density.md"]
+    assert (
+        "Not run yet: camvla_dagger-train30, baseline-train45, camvla-train45, camvla_dagger-train45."
+        in pages["density.md"]
+    )
+    assert "| Lift | 50.0% | 75.0% |" in pages["multitask.md"] and "| Stack | 25.0% | 50.0% |" in pages["multitask.md"]
+    assert "| **mean (tasks run)** | 37.5% | 62.5% |" in pages["multitask.md"]
+    # noise: one row per level; the baseline's level on the same episodes (5 views x 4 seeds)
+    assert "| 10 | 75.0% |" in pages["noise.md"] and "baseline 50.0%, camvla 75.0%" in pages["noise.md"]
+    assert "| camvla-rotonly | rotation only | encoder | no | 25.0% |" in pages["pose_features.md"]
+    assert "| camvla | 75.0% | 75.0% | 25.0% | 25.0% |" in pages["drift.md"]
+    assert "| camvla | 75.0% | 50.0% (3.0 deg) | n/a |" in pages["off_orbit.md"]
+    for png in out.glob("*.png"):
+        assert png.stat().st_size > 5000, png
+    assert {p.name for p in out.glob("*.png")} >= {
+        "variants_Lift_Panda.png",
+        "density_Lift_Panda.png",
+        "multitask.png",
+        "noise_Lift_Panda.png",
+        "pose_features_Lift_Panda.png",
+        "drift_Lift_Panda.png",
+        "off_orbit_Lift_Panda.png",
+    }

@@ -1,0 +1,452 @@
+"""The ablation pages of ``reports/`` (one markdown table and one PNG per ablation), from finished runs.
+
+Each ``*_page`` function takes the loaded runs and the output folder and returns the page's
+markdown, or ``None`` when no run of that ablation exists yet. Runs are found by the names
+``experiments/bc.py`` gives them (:func:`bc.run_name`): ``camvla-train30``, ``camvla-fused-detach``,
+``camvla_dagger-noise5-train30``, ``baseline-drift``, ``camvla-train15_el25``. A page lists the runs
+its table still lacks, with the command that completes them.
+
+Comparisons between an evaluation-only ablation and the default runs (noise, drift, off-orbit) are
+on matched episodes: the same azimuths and the same evaluation seeds (the same object placements).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+VARIANTS = ("baseline", "camvla", "camvla_dagger", "camvla_star", "camvla_ddagger")
+DENSITY_VARIANTS = ("baseline", "camvla", "camvla_dagger")
+INTERVALS = (15, 30, 45)
+TASKS = ("Lift", "Stack", "PickPlaceCan", "Door", "NutAssemblySquare")
+HEAD_VARIANTS = ("camvla", "camvla-rotonly", "camvla-detach", "camvla-fused", "camvla-fused-detach")
+OFF_ORBIT = ("train15_el25", "train15_el60", "train15_r0.9", "train15_r1.25")
+OFF_ORBIT_LABELS = {
+    "train15_el25": "elevation 25",
+    "train15_el60": "elevation 60",
+    "train15_r0.9": "radius x0.9",
+    "train15_r1.25": "radius x1.25",
+}
+
+Runs = dict[str, dict]  # run name -> results.json of one task group
+
+
+def pct(x) -> str:
+    return "n/a" if x is None else f"{100 * x:.1f}%"
+
+
+def num(x, fmt: str = ".2f") -> str:
+    return "n/a" if x is None else format(x, fmt)
+
+
+def matched_success(results: dict, like: dict) -> float | None:
+    """Success of ``results`` on the episodes ``like`` also ran: same azimuth, same seed."""
+    keys = {(round(e["azimuth_deg"], 6), e["seed"]) for e in like["episodes"]}
+    hits = [e["success"] for e in results["episodes"] if (round(e["azimuth_deg"], 6), e["seed"]) in keys]
+    return float(np.mean(hits)) if len(hits) == len(keys) else None
+
+
+def mean_success(results: dict) -> float:
+    return float(np.mean([e["success"] for e in results["episodes"]]))
+
+
+def missing_note(missing: Iterable[str], command: str) -> list[str]:
+    missing = list(missing)
+    if not missing:
+        return []
+    return [f"Not run yet: {', '.join(missing)}. `{command}` runs them (finished runs are skipped).", ""]
+
+
+def figure(path: Path, panels: int, draw: Callable, title: str, width: float = 5.0) -> Path:
+    """A 1 x ``panels`` figure: ``draw(axes)`` plots, then grids, legends and the title; saved to ``path``."""
+    fig, axes = plt.subplots(1, panels, figsize=(width * panels, 3.6), squeeze=False)
+    draw(axes[0])
+    for ax in axes[0]:
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _bars(ax, groups: list[str], series: dict[str, list], ylabel: str, scale: float = 100.0) -> None:
+    width = 0.8 / max(len(series), 1)
+    x = np.arange(len(groups))
+    for i, (label, values) in enumerate(series.items()):
+        heights = [np.nan if v is None else scale * v for v in values]
+        ax.bar(x + (i - (len(series) - 1) / 2) * width, heights, width, label=label, color=f"C{i}")
+    ax.set_xticks(x, groups, fontsize=8)
+    ax.set_ylabel(ylabel)
+
+
+def _row(cells: Iterable) -> str:
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def _table(header: list[str], rows: list[list]) -> list[str]:
+    return [_row(header), _row(["---"] * len(header)), *(_row(r) for r in rows), ""]
+
+
+# ------------------------------------------------------------------------------------------------
+# Table 6: the five variants
+# ------------------------------------------------------------------------------------------------
+def variants_page(bc: dict[str, Runs], out: Path, plot_success) -> str | None:
+    lines = ["# State / action / hand-eye-source variants (paper Table 6)", ""]
+    found = False
+    for group, runs in bc.items():
+        have = [runs[v] for v in VARIANTS if v in runs]
+        if len(have) < 2:
+            continue
+        found = True
+        rows = []
+        for r in have:
+            p, s = r["policy"], r["summary"]
+            rows.append(
+                [
+                    r["_run"],
+                    p.get("state_frame", "base"),
+                    p["action_frame"],
+                    p["hand_eye_at_execution"],
+                    pct(s["success_seen"]),
+                    pct(s["success_unseen"]),
+                    pct(s["relative_drop_mean"]),
+                    num(s["rot_err_deg"]),
+                    num(s["trans_err_cm"]),
+                ]
+            )
+        header = ["variant", "state frame", "action frame", "hand-eye at execution", "success seen"]
+        header += ["success unseen", "relative drop", "rot err (deg)", "trans err (cm)"]
+        plot = plot_success(have, out / f"variants_{group}.png")
+        lines += [f"## {group}", "", *_table(header, rows), f"![success vs azimuth]({plot.name})", ""]
+        lines += missing_note([v for v in VARIANTS if v not in runs], "python experiments/bc.py -m +ablation=variants")
+    return "\n".join(lines) if found else None
+
+
+# ------------------------------------------------------------------------------------------------
+# Table 4: training-view density
+# ------------------------------------------------------------------------------------------------
+def _density_name(variant: str, interval: int) -> str:
+    return variant if interval == 15 else f"{variant}-train{interval}"
+
+
+def density_page(bc: dict[str, Runs], out: Path, drop_table) -> str | None:
+    lines = ["# Training-view density (paper Table 4; Table 5 per interval)", ""]
+    found = False
+    for group, runs in bc.items():
+        if not any(_density_name(v, i) in runs for v in DENSITY_VARIANTS for i in (30, 45)):
+            continue
+        found = True
+        rows, missing = [], []
+        for interval in INTERVALS:
+            for v in DENSITY_VARIANTS:
+                r = runs.get(_density_name(v, interval))
+                if r is None:
+                    missing.append(_density_name(v, interval))
+                    continue
+                s = r["summary"]
+                rows.append(
+                    [
+                        f"{interval} deg",
+                        v,
+                        pct(s["success_seen"]),
+                        pct(s["success_unseen"]),
+                        pct(s["relative_drop_mean"]),
+                        num(s["rot_err_deg"]),
+                        num(s["trans_err_cm"]),
+                    ]
+                )
+        header = ["training interval", "variant", "success seen", "success unseen", "relative drop"]
+        header += ["rot err (deg)", "trans err (cm)"]
+
+        def draw(axes, runs=runs):
+            for i, v in enumerate(DENSITY_VARIANTS):
+                got = [(k, runs.get(_density_name(v, k))) for k in INTERVALS]
+                got = [(k, r) for k, r in got if r is not None]
+                xs = [k for k, _ in got]
+                axes[0].plot(xs, [100 * r["summary"]["success_unseen"] for _, r in got], "o-", color=f"C{i}", label=v)
+                err = [(k, r["summary"]["rot_err_deg"]) for k, r in got if r["summary"]["rot_err_deg"] is not None]
+                if err:
+                    axes[1].plot(*zip(*err, strict=True), "o-", color=f"C{i}", label=v)
+            for ax, label in zip(axes, ("success on unseen views (%)", "hand-eye rotation error (deg)"), strict=True):
+                ax.set_xticks(INTERVALS)
+                ax.set_xlabel("training-view interval (deg)")
+                ax.set_ylabel(label)
+
+        plot = figure(out / f"density_{group}.png", 2, draw, f"{group}: fewer training views")
+        lines += [f"## {group}", "", *_table(header, rows), f"![density]({plot.name})", ""]
+        for interval in (30, 45):
+            have = [runs[_density_name(v, interval)] for v in DENSITY_VARIANTS if _density_name(v, interval) in runs]
+            if have:
+                lines += [f"### Relative drop per {interval}-deg interval", "", drop_table(have), ""]
+        lines += missing_note(missing, "python experiments/bc.py -m +ablation=density")
+    return "\n".join(lines) if found else None
+
+
+# ------------------------------------------------------------------------------------------------
+# Table 1: tasks
+# ------------------------------------------------------------------------------------------------
+def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
+    by_task = {g.split("_")[0]: runs for g, runs in bc.items() if "_" in g and "+" not in g}
+    if sum(t in by_task for t in TASKS) < 2:
+        return None
+    rows, missing, series = [], [], {"baseline": [], "camvla": []}
+    for task in TASKS:
+        runs = by_task.get(task, {})
+        for v in series:
+            r = runs.get(v)
+            series[v].append(None if r is None else r["summary"]["success_unseen"])
+            if r is None:
+                missing.append(f"{task}/{v}")
+        rows.append([task, *(pct(series[v][-1]) for v in series)])
+    means = [[x for x in series[v] if x is not None] for v in series]
+    rows.append(["**mean (tasks run)**", *(pct(np.mean(m)) if m else "n/a" for m in means)])
+
+    def draw(axes):
+        _bars(axes[0], list(TASKS), series, "success on unseen views (%)")
+
+    plot = figure(out / "multitask.png", 1, draw, "baseline vs CamVLA per task (unseen views)", width=8)
+    lines = ["# Tasks (paper Table 1): mean success over unseen views", ""]
+    lines += _table(["task", "baseline", "CamVLA"], rows) + [f"![tasks]({plot.name})", ""]
+    lines += missing_note(missing, "python experiments/bc.py -m +ablation=multitask")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------------
+# Noise sweep
+# ------------------------------------------------------------------------------------------------
+def noise_page(noise: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | None:
+    lines = ["# Robustness to hand-eye rotation noise", ""]
+    found = False
+    for group, runs in noise.items():
+        sweep = sorted(runs.values(), key=lambda r: r["config"]["noise_deg"])
+        if not sweep:
+            continue
+        found = True
+        levels = [r["config"]["noise_deg"] for r in sweep]
+        success = [mean_success(r) for r in sweep]
+        refs = {name: bc.get(group, {}).get(name) for name in ("baseline", "camvla")}
+        refs = {n: matched_success(r, sweep[0]) for n, r in refs.items() if r is not None}
+        rows = [
+            [f"{d:g}", pct(s), num(r["summary"]["rot_err_deg"])] for d, s, r in zip(levels, success, sweep, strict=True)
+        ]
+        eps = len(sweep[0]["episodes"])
+        views = sweep[0]["summary"]["views"]
+
+        def draw(axes, levels=levels, success=success, refs=refs):
+            ax = axes[0]
+            ax.plot(levels, [100 * s for s in success], "o-", color="C1", label="CamVLA, ground truth + noise")
+            styles = {"baseline": ("C0", "--"), "camvla": ("C2", ":")}
+            for n, level in refs.items():
+                if level is not None:
+                    label = {"baseline": "baseline", "camvla": "CamVLA, own head"}[n]
+                    ax.axhline(100 * level, color=styles[n][0], ls=styles[n][1], label=f"{label} ({100 * level:.0f}%)")
+            ax.set_xlabel("injected rotation noise (deg, re-sampled every step)")
+            ax.set_ylabel("success (%)")
+
+        plot = figure(out / f"noise_{group}.png", 1, draw, f"{group}: {views} views x {eps // views} episodes", 8)
+        ref_text = ", ".join(f"{n} {pct(v)}" for n, v in refs.items() if v is not None)
+        lines += [
+            f"## {group}",
+            "",
+            f"{views} views x {eps // views} episodes per level ({eps} rollouts); on the same episodes: {ref_text}.",
+            "The executed rotation's error is measured against info['T_base_cam'] (it should equal the level).",
+            "",
+            *_table(["noise (deg)", "success", "executed rotation error (deg)"], rows),
+            f"![noise]({plot.name})",
+            "",
+        ]
+    return "\n".join(lines) if found else None
+
+
+# ------------------------------------------------------------------------------------------------
+# Pose representation and feature source
+# ------------------------------------------------------------------------------------------------
+def pose_features_page(bc: dict[str, Runs], out: Path) -> str | None:
+    lines = ["# Pose representation and feature source of the geometric head", ""]
+    found = False
+    for group, runs in bc.items():
+        have = [runs[n] for n in HEAD_VARIANTS if n in runs]
+        if len(have) < 2:
+            continue
+        found = True
+        rows = []
+        for r in have:
+            name, s = r["_run"], r["summary"]
+            rows.append(
+                [
+                    name,
+                    "rotation only" if "rotonly" in name else "6-DoF",
+                    "fused" if "fused" in name else "encoder",
+                    "yes" if "detach" in name else "no",
+                    pct(s["success_seen"]),
+                    pct(s["success_unseen"]),
+                    num(s["rot_err_deg"]),
+                    num(s["trans_err_cm"]),
+                ]
+            )
+        header = ["run", "pose", "features", "detach", "success seen", "success unseen", "rot err (deg)"]
+        header.append("trans err (cm)")
+        names = [r["_run"] for r in have]
+
+        def draw(axes, have=have, names=names):
+            _bars(axes[0], names, {"unseen": [r["summary"]["success_unseen"] for r in have]}, "success unseen (%)")
+            _bars(axes[1], names, {"rotation": [r["summary"]["rot_err_deg"] for r in have]}, "rot err (deg)", 1.0)
+            for ax in axes:
+                ax.tick_params(axis="x", labelrotation=20)
+
+        plot = figure(out / f"pose_features_{group}.png", 2, draw, f"{group}: geometric-head ablations", 6)
+        lines += [f"## {group}", "", *_table(header, rows), f"![head ablations]({plot.name})", ""]
+        missing = [n for n in HEAD_VARIANTS if n not in runs]
+        lines += missing_note([n for n in missing if "rotonly" in n], "python experiments/bc.py -m +ablation=pose")
+        lines += missing_note(
+            [n for n in missing if "rotonly" not in n], "python experiments/bc.py -m +ablation=features"
+        )
+    return "\n".join(lines) if found else None
+
+
+# ------------------------------------------------------------------------------------------------
+# Beyond the paper: drift, off-orbit views
+# ------------------------------------------------------------------------------------------------
+def _split_success(results: dict, like: dict, seen: bool) -> float | None:
+    az = {round(v["azimuth_deg"], 6) for v in like["per_view"] if v["seen"] == seen}
+    eps = [e for e in like["episodes"] if round(e["azimuth_deg"], 6) in az]
+    keys = {(round(e["azimuth_deg"], 6), e["seed"]) for e in eps}
+    hits = [e["success"] for e in results["episodes"] if (round(e["azimuth_deg"], 6), e["seed"]) in keys]
+    return float(np.mean(hits)) if keys and len(hits) == len(keys) else None
+
+
+def _matched_at(results: dict, like: dict, azimuth: float) -> float | None:
+    """Success of ``results`` at one azimuth on the seeds ``like`` ran there."""
+    seeds = {e["seed"] for e in like["episodes"] if round(e["azimuth_deg"], 6) == round(azimuth, 6)}
+    hits = [
+        e["success"]
+        for e in results["episodes"]
+        if round(e["azimuth_deg"], 6) == round(azimuth, 6) and e["seed"] in seeds
+    ]
+    return float(np.mean(hits)) if seeds and len(hits) == len(seeds) else None
+
+
+def drift_page(drift: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | None:
+    lines = ["# A drifting hand-held camera (beyond the paper)", ""]
+    found = False
+    for group, runs in drift.items():
+        pairs = [
+            (n, runs[f"{n}-drift"], bc.get(group, {}).get(n)) for n in ("baseline", "camvla") if f"{n}-drift" in runs
+        ]
+        if not pairs:
+            continue
+        found = True
+        rows = []
+        for name, moving, static in pairs:
+            s = moving["summary"]
+            still = [None, None] if static is None else [_split_success(static, moving, b) for b in (True, False)]
+            rows.append(
+                [
+                    name,
+                    pct(still[0]),
+                    pct(still[1]),
+                    pct(s["success_seen"]),
+                    pct(s["success_unseen"]),
+                    num(s["rot_err_deg"]),
+                ]
+            )
+        header = [
+            "policy",
+            "static seen",
+            "static unseen",
+            "drifting seen",
+            "drifting unseen",
+            "rot err drifting (deg)",
+        ]
+        amplitude = pairs[0][1]["config"].get("drift_amplitude_deg")
+
+        def draw(axes, pairs=pairs):
+            for i, (name, moving, static) in enumerate(pairs):
+                az = [v["azimuth_deg"] for v in moving["per_view"]]
+                success = [100 * v["success"] for v in moving["per_view"]]
+                axes[0].plot(az, success, "o--", color=f"C{i}", label=f"{name} drifting")
+                if static is not None:
+                    still = [_matched_at(static, moving, a) for a in az]
+                    axes[0].plot(
+                        az,
+                        [np.nan if x is None else 100 * x for x in still],
+                        "-",
+                        color=f"C{i}",
+                        alpha=0.6,
+                        label=f"{name} static",
+                    )
+            axes[0].set_xlabel("camera azimuth at reset (deg)")
+            axes[0].set_ylabel("success (%)")
+
+        title = f"{group}: camera drifting +-{amplitude:g} deg in azimuth"
+        plot = figure(out / f"drift_{group}.png", 1, draw, title, 8)
+        lines += [
+            f"## {group}",
+            "",
+            f"{pairs[0][1]['summary']['views']} views, {len(pairs[0][1]['episodes'])} rollouts per policy; static = "
+            "the same episodes with the camera still (the default runs).",
+            "",
+            *_table(header, rows),
+            f"![drift]({plot.name})",
+            "",
+        ]
+        lines += missing_note(
+            [f"{n}-drift" for n in ("baseline", "camvla") if f"{n}-drift" not in runs],
+            "python experiments/bc.py -m +ablation=drift",
+        )
+    return "\n".join(lines) if found else None
+
+
+def off_orbit_page(off: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | None:
+    lines = ["# Views off the training orbit (beyond the paper)", ""]
+    found = False
+    for group, runs in off.items():
+        if not runs:
+            continue
+        found = True
+        rows, series, missing = [], {}, []
+        for name in ("baseline", "camvla"):
+            cells, values = [name], []
+            like = next((runs[f"{name}-{g}"] for g in OFF_ORBIT if f"{name}-{g}" in runs), None)
+            static = bc.get(group, {}).get(name)
+            on = None if like is None or static is None else matched_success(static, like)
+            cells.append(pct(on))
+            values.append(on)
+            for grid in OFF_ORBIT:
+                r = runs.get(f"{name}-{grid}")
+                if r is None:
+                    missing.append(f"{name}-{grid}")
+                value = None if r is None else mean_success(r)
+                err = (
+                    ""
+                    if r is None or r["summary"]["rot_err_deg"] is None
+                    else f" ({r['summary']['rot_err_deg']:.1f} deg)"
+                )
+                cells.append(pct(value) + err)
+                values.append(value)
+            rows.append(cells)
+            series[name] = values
+        conditions = ["on the orbit", *(OFF_ORBIT_LABELS[g] for g in OFF_ORBIT)]
+
+        def draw(axes, series=series, conditions=conditions):
+            _bars(axes[0], conditions, series, "success (%)")
+
+        plot = figure(out / f"off_orbit_{group}.png", 1, draw, f"{group}: the 13 training azimuths off the orbit", 8)
+        lines += [
+            f"## {group}",
+            "",
+            "Success over the 13 training azimuths, same episodes in every column (CamVLA's hand-eye rotation "
+            "error in brackets). On the orbit = the default runs on those episodes.",
+            "",
+            *_table(["policy", *conditions], rows),
+            f"![off orbit]({plot.name})",
+            "",
+        ]
+        lines += missing_note(missing, "python experiments/bc.py -m +ablation=off_orbit")
+    return "\n".join(lines) if found else None
