@@ -9,13 +9,17 @@ Usage:
 
 Writes ``<out_root>/<task>_<robot>/<name>/``: ``ppo.zip`` (SB3 checkpoint), ``policy.pt`` (the
 fine-tuned weights as a CamVLA-lite checkpoint), ``learning_curve.csv``, ``tb/``,
-``eval_before/`` and ``eval_after/`` (the BC harness on the test grid), ``results.md``.
+``eval_before/`` (the BC policy as trained), ``eval_start/`` (the same weights re-planning every
+step, as PPO's actor acts: its starting point) and ``eval_after/`` (the BC harness on the test
+grid), ``results.md``.
 """
 
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import json  # noqa: E402
+import shutil  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -35,7 +39,7 @@ def main(cfg: DictConfig) -> dict:
     from camvla_suite.experts import INSTRUCTIONS
     from camvla_suite.logs import setup_logging, write_json
     from camvla_suite.views import ViewGrid
-    from policies import PolicyConfig
+    from policies import CamVLALite, PolicyConfig
     from policies.ppo import PPOConfig, finetune
 
     setup_logging()
@@ -43,6 +47,12 @@ def main(cfg: DictConfig) -> dict:
     init = None if str(cfg.init).lower() in ("none", "null", "") else hydra.utils.to_absolute_path(str(cfg.init))
     name = cfg.name or f"{cfg.action_frame}_{'bc' if init else 'scratch'}"
     run_dir = Path(hydra.utils.to_absolute_path(cfg.out_root)) / f"{cfg.env.task}_{cfg.env.robot}" / name
+    if run_dir.exists() and not cfg.resume:
+        if not cfg.overwrite:
+            raise FileExistsError(
+                f"{run_dir} exists: pass resume=true to continue it, overwrite=true to start again, or name=<other>"
+            )
+        shutil.rmtree(run_dir)
     scratch_policy = None
     if init is None:
         preset = "baseline" if cfg.action_frame == "base" else "camvla_dagger"
@@ -75,30 +85,25 @@ def main(cfg: DictConfig) -> dict:
 
     camera_predicted = cfg.action_frame == "camera" and pcfg.hand_eye == "predicted"
     hand_eye = {} if cfg.action_frame == "base" else {"hand_eye": "predicted" if camera_predicted else "ground_truth"}
+    frozen_head = {"hand_eye_policy": init} if camera_predicted else {}  # the head the envs use in fine-tuning
+
+    def evaluated(policy_path, folder: str, label: str, **extra) -> dict:
+        """The BC harness on ``policy_path`` (read back from ``folder`` when a resumed run has it)."""
+        if (run_dir / folder / "results.json").is_file():
+            return json.loads((run_dir / folder / "results.json").read_text())
+        cfg_eval = eval_cfg(run_dir / folder, **hand_eye, **extra)
+        return evaluate(policy_path, spec, cfg_eval, label=f"{name} {label}", train_azimuths=train_azimuths)
+
     results = []
-    if init is not None and not (run_dir / "eval_before" / "results.json").exists():
-        results.append(
-            evaluate(
-                init,
-                spec,
-                eval_cfg(run_dir / "eval_before", **hand_eye),
-                label=f"{name} before",
-                train_azimuths=train_azimuths,
-            )
-        )
+    if init is not None:
+        results.append(evaluated(init, "eval_before", "before (BC, chunks of k)"))
+        # PPO's actor re-plans every step: the same BC weights executed that way are its starting point
+        start = CamVLALite.load(init)
+        start.config = start.config.replace(n_action_steps=1)
+        start_path = start.save(run_dir / "start_policy.pt")
+        results.append(evaluated(start_path, "eval_start", "start (BC, k=1)", **frozen_head))
     out = finetune(pcfg)
-    after = dict(hand_eye)
-    if camera_predicted:
-        after["hand_eye_policy"] = init  # the frozen BC head the env used during fine-tuning
-    results.append(
-        evaluate(
-            out["policy"],
-            spec,
-            eval_cfg(run_dir / "eval_after", **after),
-            label=f"{name} after",
-            train_azimuths=train_azimuths,
-        )
-    )
+    results.append(evaluated(out["policy"], "eval_after", "after PPO", **frozen_head))
     table = format_table(results)
     (run_dir / "results.md").write_text(table + "\n")
     write_json(

@@ -89,7 +89,7 @@ class PPOConfig:
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     target_kl: float | None = 0.05
-    log_std_init: float = -2.0
+    log_std_init: float = -3.5
     value_warmup_steps: int = 2048
     checkpoint_every: int = 4096
     seed: int = 0

@@ -7,7 +7,7 @@
   of its chunk, de-normalised with the BC action statistics; so at initialisation the SB3
   policy's mean action *is* the BC policy's first action on the same observation (tested).
 - :class:`CamVLAActorCritic` (a ``MultiInputActorCriticPolicy``) wires them with a small state-
-  independent ``log_std`` (``log_std_init``, default -2: std 0.14 in action units; SB3's default
+  independent ``log_std`` (``log_std_init``, default -3.5: std 0.03 in action units; SB3's default
   std of 1 would bury the BC policy's actions in noise) and a fresh value head on the same features.
   SB3's orthogonal re-initialisation is off (it would overwrite the BC weights).
 
@@ -138,7 +138,7 @@ def policy_kwargs(
     bc_checkpoint: str | None,
     instruction: str,
     policy_config: PolicyConfig | dict | None = None,
-    log_std_init: float = -2.0,
+    log_std_init: float = -3.5,
     value_hidden: tuple[int, ...] = (256,),
 ) -> dict[str, Any]:
     """``policy_kwargs`` for ``PPO(CamVLAActorCritic, env, policy_kwargs=...)``."""

@@ -114,7 +114,7 @@ def test_value_warmup_moves_only_the_value_head(bc_policies, tmp_path):
         torch.testing.assert_close(fx.encoder.state_dict()[name], p, rtol=0, atol=0)
     for name, p in bc.action_head.state_dict().items():
         torch.testing.assert_close(model.policy.action_net.head.state_dict()[name], p, rtol=0, atol=0)
-    assert float(model.policy.log_std.detach().mean()) == pytest.approx(-2.0)
+    assert float(model.policy.log_std.detach().mean()) == pytest.approx(cfg.log_std_init)
     # the value head did learn: rebuild its initial weights (same seed, same construction order)
     from stable_baselines3.common.utils import set_random_seed
 

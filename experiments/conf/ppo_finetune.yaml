@@ -1,6 +1,7 @@
 # python experiments/ppo_finetune.py env=Lift init=outputs/bc/Lift_Panda/camvla/train/policy.pt action_frame=camera
 # python experiments/ppo_finetune.py env=Lift init=outputs/bc/Lift_Panda/baseline/train/policy.pt action_frame=base
 # python experiments/ppo_finetune.py env=Lift init=none action_frame=base           (from-scratch PPO)
+# python experiments/ppo_finetune.py ... +ppo_profile=large                          (500k steps, 16 workers)
 defaults:
   - env: Lift
   - _self_
@@ -12,7 +13,8 @@ name: null              # run name; null = <action_frame>_<bc|scratch>
 out_root: outputs/ppo
 seed: 0
 device: auto
-resume: false
+resume: false           # continue a killed run (finished evaluations are read back)
+overwrite: false        # delete an existing run folder of the same name first
 debug: false
 
 ppo:
@@ -29,7 +31,8 @@ ppo:
   vf_coef: 0.5
   max_grad_norm: 0.5
   target_kl: 0.05
-  log_std_init: -2.0    # std 0.14 in action units (SB3's default std 1 would swamp the BC actions)
+  log_std_init: -3.5    # std 0.03 in action units, 1.5 mm per step (SB3's std 1 would swamp the BC actions;
+                        # -2, std 0.14, already broke every grasp: 0/12 successes before any update)
   value_warmup_steps: 2048   # env steps with only the value head learning
   checkpoint_every: 4096
   reward_shaping: true
