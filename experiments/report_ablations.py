@@ -32,6 +32,10 @@ OFF_ORBIT_LABELS = {
 }
 
 Runs = dict[str, dict]  # run name -> results.json of one task group
+HEAD_NOTE = (
+    "rot / trans err: the geometric head's prediction against info['T_base_cam'] along the rollouts, "
+    "also when the executed rotation is the ground truth (dagger variants)."
+)
 
 
 def pct(x) -> str:
@@ -123,7 +127,7 @@ def variants_page(bc: dict[str, Runs], out: Path, plot_success) -> str | None:
         header = ["variant", "state frame", "action frame", "hand-eye at execution", "success seen"]
         header += ["success unseen", "relative drop", "rot err (deg)", "trans err (cm)"]
         plot = plot_success(have, out / f"variants_{group}.png")
-        lines += [f"## {group}", "", *_table(header, rows), f"![success vs azimuth]({plot.name})", ""]
+        lines += [f"## {group}", "", HEAD_NOTE, "", *_table(header, rows), f"![success vs azimuth]({plot.name})", ""]
         lines += missing_note([v for v in VARIANTS if v not in runs], "python experiments/bc.py -m +ablation=variants")
     return "\n".join(lines) if found else None
 
@@ -179,7 +183,7 @@ def density_page(bc: dict[str, Runs], out: Path, drop_table) -> str | None:
                 ax.set_ylabel(label)
 
         plot = figure(out / f"density_{group}.png", 2, draw, f"{group}: fewer training views")
-        lines += [f"## {group}", "", *_table(header, rows), f"![density]({plot.name})", ""]
+        lines += [f"## {group}", "", HEAD_NOTE, "", *_table(header, rows), f"![density]({plot.name})", ""]
         for interval in (30, 45):
             have = [runs[_density_name(v, interval)] for v in DENSITY_VARIANTS if _density_name(v, interval) in runs]
             if have:
@@ -232,9 +236,7 @@ def noise_page(noise: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
         success = [mean_success(r) for r in sweep]
         refs = {name: bc.get(group, {}).get(name) for name in ("baseline", "camvla")}
         refs = {n: matched_success(r, sweep[0]) for n, r in refs.items() if r is not None}
-        rows = [
-            [f"{d:g}", pct(s), num(r["summary"]["rot_err_deg"])] for d, s, r in zip(levels, success, sweep, strict=True)
-        ]
+        rows = [[f"{d:g}", pct(s)] for d, s in zip(levels, success, strict=True)]
         eps = len(sweep[0]["episodes"])
         views = sweep[0]["summary"]["views"]
 
@@ -255,9 +257,10 @@ def noise_page(noise: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
             f"## {group}",
             "",
             f"{views} views x {eps // views} episodes per level ({eps} rollouts); on the same episodes: {ref_text}.",
-            "The executed rotation's error is measured against info['T_base_cam'] (it should equal the level).",
+            "The executed rotation is the ground truth turned by exactly the level about a random axis, drawn anew "
+            "every step (tests/test_evaluation.py checks the angle).",
             "",
-            *_table(["noise (deg)", "success", "executed rotation error (deg)"], rows),
+            *_table(["noise (deg)", "success"], rows),
             f"![noise]({plot.name})",
             "",
         ]

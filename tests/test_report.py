@@ -133,7 +133,7 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     assert "| Lift | 50.0% | 75.0% |" in pages["multitask.md"] and "| Stack | 25.0% | 50.0% |" in pages["multitask.md"]
     assert "| **mean (tasks run)** | 37.5% | 62.5% |" in pages["multitask.md"]
     # noise: one row per level; the baseline's level on the same episodes (5 views x 4 seeds)
-    assert "| 10 | 75.0% |" in pages["noise.md"] and "baseline 50.0%, camvla 75.0%" in pages["noise.md"]
+    assert "| 10 | 75.0% |\n" in pages["noise.md"] and "baseline 50.0%, camvla 75.0%" in pages["noise.md"]
     assert "| camvla-rotonly | rotation only | encoder | no | 25.0% |" in pages["pose_features.md"]
     assert "| camvla | 75.0% | 75.0% | 25.0% | 25.0% |" in pages["drift.md"]
     assert "| camvla | 75.0% | 50.0% (3.0 deg) | n/a |" in pages["off_orbit.md"]
