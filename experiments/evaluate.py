@@ -29,7 +29,9 @@ def run_info(checkpoint: Path) -> dict | None:
     for folder in (checkpoint.parent, checkpoint.parent.parent):
         path = folder / "run.json"
         if path.is_file():
-            return json.loads(path.read_text())
+            info = json.loads(path.read_text())
+            if "demos" in info:  # not a PPO run's run.json
+                return info
     return None
 
 

@@ -64,6 +64,8 @@ def load_ppo(root: Path) -> dict[str, list[dict]]:
         for stage in ("before", "start", "after"):
             path = run / f"eval_{stage}" / "results.json"
             entry[stage] = json.loads(path.read_text()) if path.is_file() else None
+            path = run / "eval10" / stage / "results.json"  # more placements (README's PPO command)
+            entry.setdefault("eval10", {})[stage] = json.loads(path.read_text()) if path.is_file() else None
         curve = run / "learning_curve.csv"
         entry["curve"] = list(csv.DictReader(open(curve))) if curve.is_file() else []
         runs[run.parent.name].append(entry)
@@ -171,7 +173,24 @@ def ppo_table(entries: list[dict]) -> str:
         lines.append(
             f"| {e['name']} | {frame} | {cell(e['before'])} | {cell(e['start'])} | {cell(e['after'])} | {steps} |"
         )
-    return "\n".join(lines) + "\n\nEach cell: success on seen / unseen views."
+    lines += ["", "Each cell: success on seen / unseen views."]
+    more = [e for e in entries if all(e["eval10"].values())]
+    if more:
+        views, episodes = (
+            more[0]["eval10"]["after"]["summary"]["views"],
+            more[0]["eval10"]["after"]["summary"]["episodes"],
+        )
+        lines += [
+            "",
+            f"On more object placements ({views} views x {episodes // views} episodes, all pooled; `eval10/`):",
+            "",
+            "| run | before: BC, k-step chunks | start: BC, every step | after PPO |",
+            "|---|---|---|---|",
+        ]
+        for e in more:
+            cells = [f"{100 * ablations.mean_success(e['eval10'][k]):.1f}%" for k in ("before", "start", "after")]
+            lines.append(f"| {e['name']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def _by_run(groups: dict[str, list[dict]]) -> dict[str, dict[str, dict]]:

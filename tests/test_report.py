@@ -59,6 +59,8 @@ def test_report_from_fake_runs(tmp_path):
     run = ppo / "Lift_Panda" / "camera_bc"
     write(run / "eval_before" / "results.json", fake_results("camera before", lambda a: 0.5, with_head=True))
     write(run / "eval_after" / "results.json", fake_results("camera after", lambda a: 0.75, with_head=True))
+    for stage, success in (("before", 0.5), ("start", 0.25), ("after", 0.75)):
+        write(run / "eval10" / stage / "results.json", fake_results(stage, lambda a, s=success: s, with_head=True))
     (run / "learning_curve.csv").write_text(
         "timesteps,ep_return_mean,ep_length_mean,success_rate,episodes\n512,10.0,80,0.5,6\n1024,12.0,70,0.75,12\n"
     )
@@ -69,6 +71,7 @@ def test_report_from_fake_runs(tmp_path):
     # Table 5: the baseline drops by half inside every interval, CamVLA not at all
     assert "| [-90, -45] | 100.0 | 50.0 | 50.0 | 75.0 | 75.0 | 0.0 |" in page
     assert "| camera_bc | camera | 50.0% / 50.0% | n/a | 75.0% / 75.0% | 1024 |" in page
+    assert "| camera_bc | 50.0% | 25.0% | 75.0% |" in page  # more placements, all episodes pooled
     for png in (
         "bc_Lift_Panda_success_vs_azimuth.png",
         "bc_Lift_Panda_hand_eye_error.png",
