@@ -250,6 +250,7 @@ def noise_page(noise: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
                     ax.axhline(100 * level, color=styles[n][0], ls=styles[n][1], label=f"{label} ({100 * level:.0f}%)")
             ax.set_xlabel("injected rotation noise (deg, re-sampled every step)")
             ax.set_ylabel("success (%)")
+            ax.set_ylim(0, 100)
 
         plot = figure(out / f"noise_{group}.png", 1, draw, f"{group}: {views} views x {eps // views} episodes", 8)
         ref_text = ", ".join(f"{n} {pct(v)}" for n, v in refs.items() if v is not None)
@@ -386,6 +387,7 @@ def drift_page(drift: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
                     )
             axes[0].set_xlabel("camera azimuth at reset (deg)")
             axes[0].set_ylabel("success (%)")
+            axes[0].set_ylim(0, 100)
 
         title = f"{group}: camera drifting +-{amplitude:g} deg in azimuth"
         plot = figure(out / f"drift_{group}.png", 1, draw, title, 8)
