@@ -1,6 +1,7 @@
 # @package _global_
-# Beyond the paper: a hand-held camera that drifts during the episode (azimuth +-10 deg plus
-# elevation, radius and roll wander; DriftingCamera), evaluated on the default runs' weights.
+# Beyond the paper: a hand-held camera that drifts during the episode (DriftingCamera: sinusoids of
+# amplitude 10 deg azimuth, 3 deg elevation, 3 cm, 2 deg roll; eval.drift_amplitude_deg scales them),
+# evaluated on the default runs' weights.
 #   python experiments/bc.py -m +ablation=drift
 skip_done: true
 out_root: outputs/ablations/drift
