@@ -215,13 +215,16 @@ def write_report(bc_root: Path, ppo_root: Path, out: Path, ablations_root: Path 
         "drift.md": ablations.drift_page(extra["drift"], bc, out),
         "off_orbit.md": ablations.off_orbit_page(extra["off_orbit"], bc, out),
     }
-    written = {name: text for name, text in pages.items() if text is not None}
-    for name, text in written.items():
+    for name, text in pages.items():
+        if text is None:  # no finished run yet: say how to make them
+            title, command = ablations.NOT_RUN[name]
+            text = f"# {title}\n\nNo finished runs yet: `{command}`, then `python experiments/report.py`.\n"
         (out / name).write_text(text)
-    if written:
-        page += ["## Ablations", ""]
-        page += [f"- [{text.splitlines()[0].lstrip('# ')}]({name})" for name, text in written.items()]
-        page += [""]
+    page += ["## Ablations", ""]
+    for name, text in pages.items():
+        title = ablations.NOT_RUN[name][0]
+        page.append(f"- [{title}]({name})" + ("" if text is not None else " (not run yet)"))
+    page += [""]
     for group, results in bc_groups.items():
         main_runs = [r for r in results if "-" not in r["_run"]]  # the ablation pages show the others
         r0 = main_runs[0]

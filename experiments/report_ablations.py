@@ -31,6 +31,31 @@ OFF_ORBIT_LABELS = {
     "train15_r1.25": "radius x1.25",
 }
 
+#: page -> (title, the command that makes its runs)
+NOT_RUN = {
+    "variants.md": (
+        "State / action / hand-eye-source variants (paper Table 6)",
+        "python experiments/bc.py -m +ablation=variants",
+    ),
+    "density.md": (
+        "Training-view density (paper Table 4; Table 5 per interval)",
+        "python experiments/bc.py -m +ablation=density",
+    ),
+    "multitask.md": (
+        "Tasks (paper Table 1): mean success over unseen views",
+        "python experiments/bc.py -m +ablation=multitask",
+    ),
+    "noise.md": ("Robustness to hand-eye rotation noise", "python experiments/bc.py -m +ablation=noise"),
+    "pose_features.md": (
+        "Pose representation and feature source of the geometric head",
+        "python experiments/bc.py -m +ablation=pose && python experiments/bc.py -m +ablation=features",
+    ),
+    "drift.md": ("A drifting hand-held camera (beyond the paper)", "python experiments/bc.py -m +ablation=drift"),
+    "off_orbit.md": (
+        "Views off the training orbit (beyond the paper)",
+        "python experiments/bc.py -m +ablation=off_orbit",
+    ),
+}
 Runs = dict[str, dict]  # run name -> results.json of one task group
 HEAD_NOTE = (
     "rot / trans err: the geometric head's prediction against info['T_base_cam'] along the rollouts, "
@@ -101,7 +126,7 @@ def _table(header: list[str], rows: list[list]) -> list[str]:
 # Table 6: the five variants
 # ------------------------------------------------------------------------------------------------
 def variants_page(bc: dict[str, Runs], out: Path, plot_success) -> str | None:
-    lines = ["# State / action / hand-eye-source variants (paper Table 6)", ""]
+    lines = [f"# {NOT_RUN['variants.md'][0]}", ""]
     found = False
     for group, runs in bc.items():
         have = [runs[v] for v in VARIANTS if v in runs]
@@ -140,7 +165,7 @@ def _density_name(variant: str, interval: int) -> str:
 
 
 def density_page(bc: dict[str, Runs], out: Path, drop_table) -> str | None:
-    lines = ["# Training-view density (paper Table 4; Table 5 per interval)", ""]
+    lines = [f"# {NOT_RUN['density.md'][0]}", ""]
     found = False
     for group, runs in bc.items():
         if not any(_density_name(v, i) in runs for v in DENSITY_VARIANTS for i in (30, 45)):
@@ -215,7 +240,7 @@ def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
         _bars(axes[0], list(TASKS), series, "success on unseen views (%)")
 
     plot = figure(out / "multitask.png", 1, draw, "baseline vs CamVLA per task (unseen views)", width=8)
-    lines = ["# Tasks (paper Table 1): mean success over unseen views", ""]
+    lines = [f"# {NOT_RUN['multitask.md'][0]}", ""]
     lines += _table(["task", "baseline", "CamVLA"], rows) + [f"![tasks]({plot.name})", ""]
     lines += missing_note(missing, "python experiments/bc.py -m +ablation=multitask")
     return "\n".join(lines)
@@ -225,7 +250,7 @@ def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
 # Noise sweep
 # ------------------------------------------------------------------------------------------------
 def noise_page(noise: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | None:
-    lines = ["# Robustness to hand-eye rotation noise", ""]
+    lines = [f"# {NOT_RUN['noise.md'][0]}", ""]
     found = False
     for group, runs in noise.items():
         sweep = sorted(runs.values(), key=lambda r: r["config"]["noise_deg"])
@@ -272,7 +297,7 @@ def noise_page(noise: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
 # Pose representation and feature source
 # ------------------------------------------------------------------------------------------------
 def pose_features_page(bc: dict[str, Runs], out: Path) -> str | None:
-    lines = ["# Pose representation and feature source of the geometric head", ""]
+    lines = [f"# {NOT_RUN['pose_features.md'][0]}", ""]
     found = False
     for group, runs in bc.items():
         have = [runs[n] for n in HEAD_VARIANTS if n in runs]
@@ -337,7 +362,7 @@ def _matched_at(results: dict, like: dict, azimuth: float) -> float | None:
 
 
 def drift_page(drift: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | None:
-    lines = ["# A drifting hand-held camera (beyond the paper)", ""]
+    lines = [f"# {NOT_RUN['drift.md'][0]}", ""]
     found = False
     for group, runs in drift.items():
         pairs = [
@@ -409,7 +434,7 @@ def drift_page(drift: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
 
 
 def off_orbit_page(off: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | None:
-    lines = ["# Views off the training orbit (beyond the paper)", ""]
+    lines = [f"# {NOT_RUN['off_orbit.md'][0]}", ""]
     found = False
     for group, runs in off.items():
         if not runs:

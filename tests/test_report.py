@@ -72,6 +72,9 @@ def test_report_from_fake_runs(tmp_path):
     assert "| [-90, -45] | 100.0 | 50.0 | 50.0 | 75.0 | 75.0 | 0.0 |" in page
     assert "| camera_bc | camera | 50.0% / 50.0% | n/a | 75.0% / 75.0% | 1024 |" in page
     assert "| camera_bc | 50.0% | 25.0% | 75.0% |" in page  # more placements, all episodes pooled
+    # no ablation has run: each page says so, with the command that runs it
+    assert "- [Training-view density (paper Table 4; Table 5 per interval)](density.md) (not run yet)" in page
+    assert "`python experiments/bc.py -m +ablation=density`" in (tmp_path / "reports" / "density.md").read_text()
     for png in (
         "bc_Lift_Panda_success_vs_azimuth.png",
         "bc_Lift_Panda_hand_eye_error.png",
@@ -111,6 +114,7 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     out = tmp_path / "reports"
     index = report.write_report(bc, tmp_path / "ppo", out, ab).read_text()
     pages = {p.name: p.read_text() for p in out.glob("*.md") if p.name != "README.md"}
+    assert "(not run yet)" not in index
     assert set(pages) == {
         "variants.md",
         "density.md",
