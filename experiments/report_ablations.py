@@ -414,7 +414,7 @@ def drift_page(drift: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
             axes[0].set_ylabel("success (%)")
             axes[0].set_ylim(0, 100)
 
-        title = f"{group}: camera drifting +-{amplitude:g} deg in azimuth"
+        title = f"{group}: camera drifting during the episode (azimuth amplitude {amplitude:g} deg)"
         plot = figure(out / f"drift_{group}.png", 1, draw, title, 8)
         lines += [
             f"## {group}",
