@@ -237,10 +237,11 @@ def main(cfg: DictConfig) -> dict:
     from camvla_suite.logs import setup_logging
 
     setup_logging()
+    requested = cfg  # the run is named after the options asked for, not after debug_sizes
     cfg = apply_debug(cfg, list(HydraConfig.get().overrides.task))
     policy_dict = OmegaConf.to_container(cfg.policy, resolve=True)
     policy_dict["variant"] = variant_name(policy_dict)
-    name = cfg.name or run_name(cfg, policy_dict)
+    name = cfg.name or run_name(requested, policy_dict)
     envs = task_envs(cfg)
     group = envs[0].task if len(envs) == 1 else "+".join(e.task for e in envs)
     run_dir = Path(hydra.utils.to_absolute_path(cfg.out_root)) / f"{group}_{envs[0].robot}" / name

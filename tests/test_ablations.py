@@ -101,8 +101,10 @@ def test_every_ablation_runs_in_debug(ablation, tmp_path):
     overrides = [f"+ablation={ablation}", *job, "eval.workers=1", "train.steps=2"]
     proc = run_bc(tmp_path, *overrides)
     overrides += ["debug=true", f"out_root={tmp_path / 'runs'}", f"data.path={tmp_path / 'data' / 'lift.hdf5'}"]
-    cfg = bc.apply_debug(compose_job(ablation, overrides[1:]), overrides)
-    out_root, name = run_folder(cfg)
+    requested = compose_job(ablation, overrides[1:])
+    cfg = bc.apply_debug(requested, overrides)
+    name = run_folder(requested)[1]  # debug sizes do not rename the run
+    out_root = str(cfg.out_root)
     info = json.loads((Path(out_root) / f"{cfg.env.task}_Panda" / name / "run.json").read_text())
     assert info["name"] == name and set(info["summary"]) == {name}, proc.stdout[-2000:]
 
@@ -116,17 +118,16 @@ def test_variants_multirun_trains_once_per_recipe_and_skips_finished_runs(tmp_pa
     args = ["-m", "+ablation=variants", "eval.workers=1", "train.steps=2", f"hydra.sweep.dir={tmp_path / 'sweep'}"]
     run_bc(tmp_path, *args)
     runs = tmp_path / "runs" / "Lift_Panda"
-    suffix = "-train45-custom_views"  # debug sizes: 45-deg training views, a list of test azimuths
     for reused, source in (("camvla_dagger", "camvla"), ("camvla_ddagger", "camvla_star")):
-        info = json.loads((runs / f"{reused}{suffix}" / "run.json").read_text())
-        assert info["train_reused_from"] == str(runs / f"{source}{suffix}")
-        a = torch.load(runs / f"{reused}{suffix}" / "train" / "policy.pt", weights_only=True)
-        b = torch.load(runs / f"{source}{suffix}" / "train" / "policy.pt", weights_only=True)
+        info = json.loads((runs / reused / "run.json").read_text())
+        assert info["train_reused_from"] == str(runs / source)
+        a = torch.load(runs / reused / "train" / "policy.pt", weights_only=True)
+        b = torch.load(runs / source / "train" / "policy.pt", weights_only=True)
         assert a["config"]["hand_eye"] == "ground_truth" and b["config"]["hand_eye"] == "predicted"
         for key, value in b["state_dict"].items():
             assert torch.equal(a["state_dict"][key], value), key
-        assert not (runs / f"{reused}{suffix}" / "train" / "checkpoint.pt").exists()  # never trained
-    assert json.loads((runs / f"camvla{suffix}" / "run.json").read_text())["train_reused_from"] is None
+        assert not (runs / reused / "train" / "checkpoint.pt").exists()  # never trained
+    assert json.loads((runs / "camvla" / "run.json").read_text())["train_reused_from"] is None
     stamps = {p: p.stat().st_mtime_ns for p in runs.rglob("run.json")}
     again = run_bc(tmp_path, *args)
     assert again.stdout.count("nothing to do") + again.stderr.count("nothing to do") == 5

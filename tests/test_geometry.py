@@ -406,9 +406,7 @@ def test_projection_fov_edges(fovy_deg: float) -> None:
     half = np.tan(np.radians(fovy_deg) / 2)
     half_x = half * W / H  # square pixels: horizontal extent from the aspect ratio
     z = 2.0
-    p_in_cam = np.array(
-        [[0, 0, z], [0, -half * z, z], [0, half * z, z], [-half_x * z, 0, z], [half_x * z, 0, z]]
-    )
+    p_in_cam = np.array([[0, 0, z], [0, -half * z, z], [0, half * z, z], [-half_x * z, 0, z], [half_x * z, 0, z]])
     uv, depth = project_points(K, np.eye(4), p_in_cam)
     expected = [[W / 2, H / 2], [W / 2, 0], [W / 2, H], [0, H / 2], [W, H / 2]]
     np.testing.assert_allclose(uv, expected, rtol=0, atol=1e-9)

@@ -116,9 +116,7 @@ def test_visual_only_rule_follows_defaults_and_inertia(tmp_path):
         <body name="b2" pos="1 0 0"><freejoint/>
           <geom name="massive" type="mesh" mesh="c" contype="0" conaffinity="0" group="1"/></body>"""
     xml = _tiny_xml({"a": PANDA_OBJ_BIG, "c": HAND_STL}, body, compiler='inertiagrouprange="0 5"')
-    defaults = (
-        '<default><default class="cls"><geom contype="0" conaffinity="0" group="1"/></default></default>'
-    )
+    defaults = '<default><default class="cls"><geom contype="0" conaffinity="0" group="1"/></default></default>'
     xml = xml.replace("<asset>", defaults + "<asset>")
     model = _TinyModel(xml)
     before = model.compile()
@@ -140,10 +138,7 @@ def test_textured_mesh_with_uvs_is_kept(tmp_path):
     assert report.skipped == {"a": "textured with UVs"} and report.meshes_decimated == 0
     # the same mesh with an untextured material is decimated (its UVs are dropped)
     model = _TinyModel(_tiny_xml({"a": PANDA_OBJ}, body.replace('material="texmat"', "")))
-    assert (
-        rendering.apply_fast_rendering(model, target_faces=TINY_BUDGET, cache_dir=tmp_path).meshes_decimated
-        == 1
-    )
+    assert rendering.apply_fast_rendering(model, target_faces=TINY_BUDGET, cache_dir=tmp_path).meshes_decimated == 1
 
 
 def test_rejected_cache_entry_falls_back_to_the_original(tmp_path, caplog, monkeypatch):
@@ -253,10 +248,7 @@ def test_concurrent_builders_share_one_cache(tmp_path):
     ctx = multiprocessing.get_context("spawn")
     jobs = [(str(PANDA_OBJ), 200), (str(HAND_STL), 300)]
     barrier, results = ctx.Barrier(3), ctx.Queue()
-    procs = [
-        ctx.Process(target=_concurrent_builder, args=(barrier, jobs, str(tmp_path), results))
-        for _ in range(3)
-    ]
+    procs = [ctx.Process(target=_concurrent_builder, args=(barrier, jobs, str(tmp_path), results)) for _ in range(3)]
     for p in procs:
         p.start()
     outs = [results.get(timeout=120) for _ in procs]
@@ -409,9 +401,7 @@ def test_physics_is_identical(env_pairs, robot):
     # collision geometry, down to the mesh vertices, is the same
     colliding = np.flatnonzero((m_full.geom_contype != 0) | (m_full.geom_conaffinity != 0))
     for field in ("geom_size", "geom_rbound", "geom_aabb", "geom_pos", "geom_quat"):
-        np.testing.assert_array_equal(
-            getattr(m_fast, field)[colliding], getattr(m_full, field)[colliding], field
-        )
+        np.testing.assert_array_equal(getattr(m_fast, field)[colliding], getattr(m_full, field)[colliding], field)
     for g in colliding[m_full.geom_type[colliding] == 7]:  # mjGEOM_MESH
         verts = []
         for m in (m_fast, m_full):
