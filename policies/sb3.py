@@ -21,7 +21,7 @@ Example:
     >>> cfg = PolicyConfig.camvla(language="learned", instructions=("lift the red cube",), image_size=32)
     >>> kwargs = policy_kwargs(None, "lift the red cube", policy_config=cfg)
     >>> kwargs["net_arch"], kwargs["log_std_init"], kwargs["ortho_init"]
-    ({'pi': [], 'vf': [256]}, -2.0, False)
+    ({'pi': [], 'vf': [256]}, -3.5, False)
 """
 
 from __future__ import annotations
