@@ -71,11 +71,17 @@ def num(x, fmt: str = ".2f") -> str:
     return "n/a" if x is None else format(x, fmt)
 
 
-def matched_success(results: dict, like: dict) -> float | None:
-    """Success of ``results`` on the episodes ``like`` also ran: same azimuth, same seed."""
-    keys = {(round(e["azimuth_deg"], 6), e["seed"]) for e in like["episodes"]}
+def matched_success(results: dict, like: dict, azimuths: Iterable[float] | None = None) -> float | None:
+    """Success of ``results`` on the episodes ``like`` also ran (same azimuth, same seed), optionally
+    only those at ``azimuths``; None when ``results`` lacks one of them."""
+    keep = None if azimuths is None else {round(a, 6) for a in azimuths}
+    keys = {
+        (round(e["azimuth_deg"], 6), e["seed"])
+        for e in like["episodes"]
+        if keep is None or round(e["azimuth_deg"], 6) in keep
+    }
     hits = [e["success"] for e in results["episodes"] if (round(e["azimuth_deg"], 6), e["seed"]) in keys]
-    return float(np.mean(hits)) if len(hits) == len(keys) else None
+    return float(np.mean(hits)) if keys and len(hits) == len(keys) else None
 
 
 def mean_success(results: dict) -> float:
@@ -122,16 +128,22 @@ def _table(header: list[str], rows: list[list]) -> list[str]:
     return [_row(header), _row(["---"] * len(header)), *(_row(r) for r in rows), ""]
 
 
+def _groups_with(bc: dict[str, Runs], names: Iterable[str]):
+    """``(group, runs, present)`` for every task group holding at least two of ``names`` (in order)."""
+    names = list(names)
+    for group, runs in bc.items():
+        present = [runs[n] for n in names if n in runs]
+        if len(present) >= 2:
+            yield group, runs, present
+
+
 # ------------------------------------------------------------------------------------------------
 # Table 6: the five variants
 # ------------------------------------------------------------------------------------------------
 def variants_page(bc: dict[str, Runs], out: Path, plot_success) -> str | None:
     lines = [f"# {NOT_RUN['variants.md'][0]}", ""]
     found = False
-    for group, runs in bc.items():
-        have = [runs[v] for v in VARIANTS if v in runs]
-        if len(have) < 2:
-            continue
+    for group, runs, have in _groups_with(bc, VARIANTS):
         found = True
         rows = []
         for r in have:
@@ -299,10 +311,7 @@ def noise_page(noise: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
 def pose_features_page(bc: dict[str, Runs], out: Path) -> str | None:
     lines = [f"# {NOT_RUN['pose_features.md'][0]}", ""]
     found = False
-    for group, runs in bc.items():
-        have = [runs[n] for n in HEAD_VARIANTS if n in runs]
-        if len(have) < 2:
-            continue
+    for group, runs, have in _groups_with(bc, HEAD_VARIANTS):
         found = True
         rows = []
         for r in have:
@@ -342,25 +351,6 @@ def pose_features_page(bc: dict[str, Runs], out: Path) -> str | None:
 # ------------------------------------------------------------------------------------------------
 # Beyond the paper: drift, off-orbit views
 # ------------------------------------------------------------------------------------------------
-def _split_success(results: dict, like: dict, seen: bool) -> float | None:
-    az = {round(v["azimuth_deg"], 6) for v in like["per_view"] if v["seen"] == seen}
-    eps = [e for e in like["episodes"] if round(e["azimuth_deg"], 6) in az]
-    keys = {(round(e["azimuth_deg"], 6), e["seed"]) for e in eps}
-    hits = [e["success"] for e in results["episodes"] if (round(e["azimuth_deg"], 6), e["seed"]) in keys]
-    return float(np.mean(hits)) if keys and len(hits) == len(keys) else None
-
-
-def _matched_at(results: dict, like: dict, azimuth: float) -> float | None:
-    """Success of ``results`` at one azimuth on the seeds ``like`` ran there."""
-    seeds = {e["seed"] for e in like["episodes"] if round(e["azimuth_deg"], 6) == round(azimuth, 6)}
-    hits = [
-        e["success"]
-        for e in results["episodes"]
-        if round(e["azimuth_deg"], 6) == round(azimuth, 6) and e["seed"] in seeds
-    ]
-    return float(np.mean(hits)) if seeds and len(hits) == len(seeds) else None
-
-
 def drift_page(drift: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | None:
     lines = [f"# {NOT_RUN['drift.md'][0]}", ""]
     found = False
@@ -374,7 +364,13 @@ def drift_page(drift: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
         rows = []
         for name, moving, static in pairs:
             s = moving["summary"]
-            still = [None, None] if static is None else [_split_success(static, moving, b) for b in (True, False)]
+            still = [None, None]
+            if static is not None:
+                views = moving["per_view"]
+                still = [
+                    matched_success(static, moving, [v["azimuth_deg"] for v in views if v["seen"] == b])
+                    for b in (True, False)
+                ]
             rows.append(
                 [
                     name,
@@ -401,7 +397,7 @@ def drift_page(drift: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
                 success = [100 * v["success"] for v in moving["per_view"]]
                 axes[0].plot(az, success, "o--", color=f"C{i}", label=f"{name} drifting")
                 if static is not None:
-                    still = [_matched_at(static, moving, a) for a in az]
+                    still = [matched_success(static, moving, [a]) for a in az]
                     axes[0].plot(
                         az,
                         [np.nan if x is None else 100 * x for x in still],
