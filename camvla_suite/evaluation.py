@@ -50,6 +50,7 @@ import numpy as np
 
 from camvla_suite import geometry
 from camvla_suite.logs import write_json
+from camvla_suite.stats import format_rate, wilson_interval
 from camvla_suite.views import DriftingCamera, View, ViewGrid
 
 __all__ = ["EVAL_SEED", "EvalConfig", "evaluate", "plot_success_vs_azimuth", "relative_drops", "summarize"]
@@ -138,6 +139,11 @@ def _mean(values) -> float | None:
     return float(np.mean(values)) if values else None
 
 
+def _pooled_interval(rows: Sequence[dict[str, Any]]) -> list[float] | None:
+    n = sum(r["episodes"] for r in rows)
+    return list(wilson_interval(sum(r["successes"] for r in rows), n)) if n else None
+
+
 def relative_drops(per_view: Sequence[dict[str, Any]], train_azimuths: Sequence[float]) -> list[dict[str, Any]]:
     """The paper's relative drop for every interval between adjacent training azimuths.
 
@@ -183,15 +189,19 @@ def summarize(episodes: Sequence[dict[str, Any]], grid: ViewGrid, train_azimuths
         eps = [e for e in episodes if e["view_index"] == index]
         if not eps:
             continue
+        wins = int(sum(bool(e["success"]) for e in eps))
         per_view.append(
             {
                 "view_index": index,
                 "azimuth_deg": float(view.azimuth_deg),
                 "seen": view.seen,
                 "episodes": len(eps),
-                "success": float(np.mean([e["success"] for e in eps])),
+                "successes": wins,
+                "success": wins / len(eps),
+                "success_ci95": list(wilson_interval(wins, len(eps))),
                 "length": float(np.mean([e["length"] for e in eps])),
                 "rot_err_deg": _mean(e["rot_err_deg"] for e in eps),
+                "rot_err_deg_first": _mean(e.get("rot_err_deg_first") for e in eps),
                 "trans_err_cm": _mean(e["trans_err_cm"] for e in eps),
             }
         )
@@ -202,6 +212,10 @@ def summarize(episodes: Sequence[dict[str, Any]], grid: ViewGrid, train_azimuths
         "success_all": _mean(r["success"] for r in per_view),
         "success_seen": _mean(r["success"] for r in seen_rows),
         "success_unseen": _mean(r["success"] for r in unseen_rows),
+        # Wilson 95% intervals of the pooled episodes (the means above pool equal episodes per view)
+        "success_all_ci95": _pooled_interval(per_view),
+        "success_seen_ci95": _pooled_interval(seen_rows),
+        "success_unseen_ci95": _pooled_interval(unseen_rows),
         "relative_drop_mean": _mean(d["drop"] for d in drops),
         "rot_err_deg": _mean(r["rot_err_deg"] for r in per_view),
         "trans_err_cm": _mean(r["trans_err_cm"] for r in per_view),
@@ -268,7 +282,11 @@ def _make_eval_env(spec, policy, cfg: EvalConfig, instruction: str | None = None
 
     pc = policy.config
     env = spec.make(
-        camera=cfg.camera, image_size=pc.image_size, render_quality=cfg.render_quality, terminate_on_success=True
+        camera=cfg.camera,
+        image_size=pc.image_size,
+        render_quality=cfg.render_quality,
+        terminate_on_success=True,
+        object_obs=pc.observation == "state",  # the privileged bound reads obs["object"] (and ignores the image)
     )
     env = RandomizeCameraExtrinsics(env, cfg.grid(), pivot=cfg.pivot, drift=cfg.drifting_camera())
     if pc.state_frame == "camera":
@@ -347,6 +365,9 @@ def _run_episode(job: tuple[int, int, str | None]) -> dict[str, Any]:
         "length": length,
         "return": ret,
         "rot_err_deg": float(np.mean(rot_errs)) if rot_errs else None,
+        # the first step's error: the arm at its start pose, as in every demo (no closed-loop shift yet)
+        "rot_err_deg_first": float(rot_errs[0]) if rot_errs else None,
+        "rot_err_deg_max": float(np.max(rot_errs)) if rot_errs else None,
         "trans_err_cm": float(np.mean(trans_errs)) if trans_errs and not np.isnan(trans_errs).any() else None,
         "seconds": time.perf_counter() - start,
         "video": video_path,
@@ -484,13 +505,27 @@ def write_results(results: dict[str, Any], out_dir: str | os.PathLike) -> None:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json(out_dir / "results.json", results)
-    columns = ["view_index", "azimuth_deg", "seen", "episodes", "success", "length", "rot_err_deg", "trans_err_cm"]
+    columns = [
+        "view_index",
+        "azimuth_deg",
+        "seen",
+        "episodes",
+        "success",
+        "success_ci95_low",
+        "success_ci95_high",
+        "length",
+        "rot_err_deg",
+        "trans_err_cm",
+    ]
     tmp = out_dir / "per_view.csv.tmp"
     with open(tmp, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns)
         writer.writeheader()
         for row in results["per_view"]:
-            writer.writerow({k: row[k] for k in columns})
+            low, high = row["success_ci95"]
+            writer.writerow(
+                {**{k: row[k] for k in columns if k in row}, "success_ci95_low": low, "success_ci95_high": high}
+            )
     os.replace(tmp, out_dir / "per_view.csv")
     plot_success_vs_azimuth([results], out_dir / "success_vs_azimuth.png")
 
@@ -544,13 +579,10 @@ def plot_success_vs_azimuth(results: Sequence[dict[str, Any]], path: str | os.Pa
 def format_table(results: Sequence[dict[str, Any]]) -> str:
     """A markdown table: one row per evaluated policy."""
     lines = [
-        "| policy | hand-eye at execution | success seen | success unseen | relative drop | rot err (deg) | "
-        "trans err (cm) | episodes |",
+        "| policy | hand-eye at execution | success seen [95% CI] | success unseen [95% CI] | relative drop | "
+        "rot err (deg) | trans err (cm) | episodes |",
         "|---|---|---|---|---|---|---|---|",
     ]
-
-    def pct(x):
-        return "n/a" if x is None else f"{100 * x:.1f}%"
 
     def num(x, fmt="{:.2f}"):
         return "n/a" if x is None else fmt.format(x)
@@ -558,8 +590,10 @@ def format_table(results: Sequence[dict[str, Any]]) -> str:
     for res in results:
         s = res["summary"]
         lines.append(
-            f"| {res['policy']['label']} | {res['policy']['hand_eye_at_execution']} | {pct(s['success_seen'])} | "
-            f"{pct(s['success_unseen'])} | {pct(s['relative_drop_mean'])} | {num(s['rot_err_deg'])} | "
+            f"| {res['policy']['label']} | {res['policy']['hand_eye_at_execution']} | "
+            f"{format_rate(s['success_seen'], ci=s.get('success_seen_ci95'))} | "
+            f"{format_rate(s['success_unseen'], ci=s.get('success_unseen_ci95'))} | "
+            f"{format_rate(s['relative_drop_mean'])} | {num(s['rot_err_deg'])} | "
             f"{num(s['trans_err_cm'])} | {s['episodes']} |"
         )
     return "\n".join(lines)

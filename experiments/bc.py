@@ -45,9 +45,9 @@ def variant_name(policy_cfg: dict) -> str:
     ``camvla`` is ``camvla_dagger``), else its own ``variant`` label."""
     from policies.config import PRESETS
 
-    keys = ("action_frame", "state_frame", "hand_eye")
+    keys = ("observation", "action_frame", "state_frame", "hand_eye")
     for name, preset in PRESETS.items():
-        if all(policy_cfg[k] == preset[k] for k in keys):
+        if all(policy_cfg.get(k, "image") == preset.get(k, "image") for k in keys):
             return name
     return policy_cfg["variant"]
 
@@ -178,6 +178,8 @@ def prepare_data(cfg: DictConfig, env: DictConfig) -> tuple[Path, list[Path]]:
         resume=path.exists(),
     )
     log.info("%s: %d demos (%d new)", path, report.demos_in_file, report.demos_added)
+    if cfg.policy.observation == "state":  # the privileged bound sees no image: nothing to render
+        return path, []
     views = render_views(path, cfg.data.train_views, image_size=cfg.policy.image_size)
     return path, views
 
@@ -197,13 +199,24 @@ def build_datasets(cfg: DictConfig, data: list[tuple[Path, list[Path]]]):
                 state_frame=cfg.policy.state_frame,
                 split=split,
                 in_memory=cfg.data.in_memory,
+                images=cfg.policy.observation == "image",
             )
             for path, views in data
         ]
         return parts[0] if len(parts) == 1 else ConcatDataset(parts), parts
 
     (train_ds, parts), (valid_ds, _) = make("train"), make("valid")
-    return train_ds, valid_ds, [p.instruction for p in parts]
+    return train_ds, valid_ds, [p.instruction for p in parts], _object_dim(parts)
+
+
+def _object_dim(parts) -> int:
+    """The object-state width of the datasets (0 when they carry none); tasks must agree."""
+    dims = {p.object_dim for p in parts if p.object_state}
+    if len(dims) > 1:
+        raise ValueError(
+            f"the tasks' object states have different widths {sorted(dims)}: one state policy cannot read them"
+        )
+    return dims.pop() if dims else 0
 
 
 def train_azimuths(cfg: DictConfig) -> list[float]:
@@ -245,6 +258,88 @@ def main(cfg: DictConfig) -> dict:
     envs = task_envs(cfg)
     group = envs[0].task if len(envs) == 1 else "+".join(e.task for e in envs)
     run_dir = Path(hydra.utils.to_absolute_path(cfg.out_root)) / f"{group}_{envs[0].robot}" / name
+    if cfg.seeds is None:
+        return run_one(cfg, policy_dict, name, envs, run_dir)
+    seeds = check_seeds(cfg.seeds)
+    if run_dir.exists() and cfg.overwrite:
+        shutil.rmtree(run_dir)
+    runs = []
+    for seed in seeds:  # one run per training seed; a finished seed is kept, an interrupted one resumed
+        seed_dir = run_dir / f"seed{seed}"
+        seed_cfg = cfg.copy()
+        OmegaConf.update(seed_cfg, "seed", seed)
+        OmegaConf.update(seed_cfg, "skip_done", True)
+        OmegaConf.update(seed_cfg, "overwrite", False)
+        OmegaConf.update(seed_cfg, "resume", seed_dir.exists() and not (seed_dir / "run.json").is_file())
+        log.info("seed %d of %s: %s", seed, list(seeds), seed_dir)
+        runs.append(run_one(seed_cfg, policy_dict, f"{name}/seed{seed}", envs, seed_dir))
+    if not is_rank_zero():
+        return {}
+    return aggregate_seeds(run_dir, name, seeds)
+
+
+def check_seeds(seeds) -> list[int]:
+    """``seeds=[0,1,2]``: distinct integers, at least one.
+
+    Raises:
+        ValueError: naming the bad value.
+    """
+    values = list(seeds) if not isinstance(seeds, (str, int)) else None
+    if values is None:
+        raise ValueError(f"seeds must be a list of integers such as [0,1,2], got {seeds!r}")
+    if not values:
+        raise ValueError("seeds=[] is empty: give at least one training seed, e.g. seeds=[0,1,2] (or seeds=null)")
+    for v in values:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ValueError(f"seeds must be integers, got {v!r} in {values}")
+    if len(set(values)) != len(values):
+        raise ValueError(f"seeds has duplicates: {values}")
+    return [int(v) for v in values]
+
+
+def aggregate_seeds(run_dir: Path, name: str, seeds: list[int]) -> dict:
+    """``seeds.json`` and ``results.md`` over the per-seed runs: mean +- std and the 95% t-interval
+    over seeds of each success rate, next to each seed's own rate and Wilson interval."""
+    import json
+
+    from camvla_suite.logs import write_json
+    from camvla_suite.stats import format_rate, format_seeds, seed_summary
+
+    per_seed = {}  # seed -> {row label without the seed: summary}; a multi-task run has one row per task
+    for s in seeds:
+        summary = json.loads((run_dir / f"seed{s}" / "run.json").read_text())["summary"]
+        per_seed[s] = {label.replace(f"{name}/seed{s}", name): row for label, row in summary.items()}
+    tasks = list(per_seed[seeds[0]])
+    aggregate = {}
+    lines = [
+        f"{name}: {len(seeds)} training seeds {seeds}; mean +- std over seeds [95% t-interval of the mean]",
+        "",
+        "| run | metric | over seeds | " + " | ".join(f"seed {s} [Wilson 95%]" for s in seeds) + " |",
+        "|---|---|---|" + "---|" * len(seeds),
+    ]
+    for task in tasks:
+        aggregate[task] = {}
+        for key in ("success_seen", "success_unseen", "success_all"):
+            values = [per_seed[s][task][key] for s in seeds]
+            if any(v is None for v in values):
+                continue
+            summary = seed_summary(values)
+            aggregate[task][key] = summary
+            cells = [format_seeds(summary)]
+            cells += [format_rate(per_seed[s][task][key], ci=per_seed[s][task].get(f"{key}_ci95")) for s in seeds]
+            lines.append(f"| {task} | {key} | " + " | ".join(cells) + " |")
+        for key in ("rot_err_deg", "trans_err_cm"):
+            values = [per_seed[s][task].get(key) for s in seeds]
+            if all(v is not None for v in values):
+                aggregate[task][key] = {"mean": sum(values) / len(values), "values": values}
+    write_json(run_dir / "seeds.json", {"name": name, "seeds": seeds, "aggregate": aggregate, "per_seed": per_seed})
+    (run_dir / "results.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines) + f"\n\nrun folder: {run_dir}")
+    return {"run_dir": str(run_dir), "aggregate": aggregate}
+
+
+def run_one(cfg: DictConfig, policy_dict: dict, name: str, envs, run_dir: Path) -> dict:
+    """One training seed end to end in ``run_dir`` (see the module docstring)."""
     if (run_dir / "run.json").is_file() and cfg.skip_done and not (cfg.resume or cfg.overwrite):
         import json
 
@@ -305,7 +400,12 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
     source = None
     if (run_dir / "train" / "reused.json").is_file():  # resume=true on a run that took another's weights
         source = Path(json.loads((run_dir / "train" / "reused.json").read_text())["from"])
-    elif cfg.reuse_training and not resume and not (run_dir / "train" / POLICY_NAME).is_file():
+    elif (
+        cfg.reuse_training
+        and cfg.policy.observation == "image"  # the state bound trains in minutes: never reused
+        and not resume
+        and not (run_dir / "train" / POLICY_NAME).is_file()
+    ):
         source = find_trained_run(cfg, run_dir)
     if source is not None:
         if not is_rank_zero():
@@ -313,8 +413,9 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
         instructions = [demo_instruction(path) for path, _ in data]
         policy_cfg, train_metrics = reuse_weights(source, policy_dict, run_dir / "train")
     else:
-        train_ds, valid_ds, instructions = build_datasets(cfg, data)
-        policy_cfg = PolicyConfig(**{**policy_dict, "instructions": tuple(dict.fromkeys(instructions))})
+        train_ds, valid_ds, instructions, object_dim = build_datasets(cfg, data)
+        extra = {"object_dim": object_dim} if policy_dict.get("observation") == "state" else {}
+        policy_cfg = PolicyConfig(**{**policy_dict, **extra, "instructions": tuple(dict.fromkeys(instructions))})
         policy = CamVLALite(policy_cfg)
         train_cfg = TrainConfig(
             **OmegaConf.to_container(cfg.train, resolve=True),
@@ -330,7 +431,8 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
             f"{policy.parameter_counts()['total']:,}",
             train_cfg.steps,
         )
-        train_metrics = train(policy, train_ds, train_cfg, valid_dataset=valid_ds, resume=resume)
+        selector = make_selector(cfg, envs, data, instructions, run_dir) if train_cfg.select_every else None
+        train_metrics = train(policy, train_ds, train_cfg, valid_dataset=valid_ds, resume=resume, selector=selector)
         if not is_rank_zero():
             return {}
     policy_path = run_dir / "train" / POLICY_NAME
@@ -374,6 +476,51 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
     )
     print(f"\n{header}\n\n{table}\n\nrun folder: {run_dir}")
     return {"run_dir": str(run_dir), "results": results}
+
+
+def make_selector(cfg: DictConfig, envs, data, instructions, run_dir: Path):
+    """Scores a training snapshot by rollouts on the *training* views, on placements (``select.seed``
+    onwards) disjoint from the demos' and from the test episodes' (``eval.seed``): the test views are
+    never looked at to choose weights."""
+    from camvla_suite.data.demos import open_demos, read_spec
+    from camvla_suite.evaluation import EvalConfig, evaluate
+
+    if abs(int(cfg.select.seed) - int(cfg.eval.seed)) < max(int(cfg.eval.episodes), int(cfg.select.episodes)):
+        raise ValueError(
+            f"select.seed={cfg.select.seed} overlaps the test placements (eval.seed={cfg.eval.seed}, "
+            f"{cfg.eval.episodes} episodes): checkpoints must be chosen on other placements"
+        )
+    specs = []
+    for path, _ in data:
+        with open_demos(path) as f:
+            specs.append(read_spec(f))
+    azimuths = train_azimuths(cfg)
+
+    def selector(step: int, policy_path: Path) -> dict:
+        rates = []
+        for env, spec, instruction in zip(envs, specs, instructions, strict=True):
+            out = run_dir / "train" / "selection" / f"step_{step:06d}" / (env.task if len(envs) > 1 else "")
+            result = evaluate(
+                policy_path,
+                spec,
+                EvalConfig(
+                    views=azimuths,
+                    seen_azimuths=azimuths,
+                    episodes=int(cfg.select.episodes),
+                    seed=int(cfg.select.seed),
+                    horizon=cfg.eval.horizon,
+                    workers=int(cfg.eval.workers),
+                    videos=0,
+                    progress=False,
+                    out_dir=out,
+                ),
+                instruction=instruction,
+                train_azimuths=azimuths,
+            )
+            rates.append(result["summary"]["success_all"])
+        return {"score": float(sum(rates) / len(rates)), "episodes": len(azimuths) * int(cfg.select.episodes)}
+
+    return selector
 
 
 def demo_instruction(path: Path) -> str:

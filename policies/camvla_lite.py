@@ -223,6 +223,7 @@ def compute_normalization(
     proprio: ArrayLike,
     action_is_pad: ArrayLike | None = None,
     T_base_cam: ArrayLike | None = None,
+    object_state: ArrayLike | None = None,
 ) -> dict[str, dict[str, np.ndarray]]:
     """Mean and std of actions and proprio, in the format of :meth:`CamVLALite.set_normalization`.
 
@@ -232,6 +233,7 @@ def compute_normalization(
         action_is_pad: (N, H) bool for chunked actions: padded steps are left out.
         T_base_cam: (N, 4, 4) hand-eye labels: adds the geometric head's reference pose, the
             mean translation and the chordal mean rotation (the mean matrix projected onto SO(3)).
+        object_state: (N, d) privileged object state (the state policy): adds ``"object"``.
 
     Returns:
         ``{"action": {"mean": (7,), "std": (7,)}, "proprio": {"mean": (P,), "std": (P,)}}`` and,
@@ -246,6 +248,9 @@ def compute_normalization(
         "action": {"mean": action.mean(0), "std": action.std(0)},
         "proprio": {"mean": proprio.mean(0), "std": proprio.std(0)},
     }
+    if object_state is not None:
+        obj = np.asarray(object_state, dtype=np.float64)
+        stats["object"] = {"mean": obj.mean(0), "std": obj.std(0)}
     if T_base_cam is not None:
         T = np.asarray(T_base_cam, dtype=np.float64).reshape(-1, 4, 4)
         u, _, vt = np.linalg.svd(T[:, :3, :3].mean(0))
@@ -301,20 +306,26 @@ class CamVLALite(nn.Module):
             raise TypeError(f"config must be a PolicyConfig, got {type(config).__name__}")
         self.config = config
         c = config
-        self.encoder = build_image_encoder(c.encoder, c.encoder_channels, c.coord_conv)
-        channels = self.encoder.out_channels
-        self.pool = SpatialSoftmax(channels, c.num_keypoints) if c.pool == "spatial_softmax" else MeanPool(channels)
+        self.encoder: nn.Module | None = None
+        self.pool: nn.Module | None = None
+        if c.observation == "image":
+            self.encoder = build_image_encoder(c.encoder, c.encoder_channels, c.coord_conv)
+            channels = self.encoder.out_channels
+            self.pool = SpatialSoftmax(channels, c.num_keypoints) if c.pool == "spatial_softmax" else MeanPool(channels)
+            observation_dim = self.pool.out_dim
+        else:  # the privileged state bound: normalised object state in place of the image features
+            observation_dim = c.object_dim
         self.language = InstructionEmbedding(
             c.language, c.language_dim, c.instructions, text_encoder, instruction_cache
         )
         fused_dim = c.hidden[-1]
-        trunk_in = self.pool.out_dim + c.language_dim + c.proprio_dim
+        trunk_in = observation_dim + c.language_dim + c.proprio_dim
         self.trunk = mlp(trunk_in, c.hidden[:-1], fused_dim, final_activation=True)
         if c.action_head == "mse":
             self.action_head: nn.Module = MSEActionHead(fused_dim, c.chunk, c.head_hidden)
         else:
             self.action_head = FlowActionHead(fused_dim, c.chunk, c.head_hidden, c.flow_steps)
-        geo_in = channels if c.geo_features == "encoder" else fused_dim
+        geo_in = self.encoder.out_channels if c.geo_features == "encoder" and self.encoder else fused_dim
         self.geometric_head = (
             GeometricHead(geo_in, c.geo_hidden, c.geo_layers, c.geo_rotation_only) if c.geometric_head else None
         )
@@ -323,6 +334,9 @@ class CamVLALite(nn.Module):
         self.register_buffer("action_std", torch.ones(ACTION_DIM))
         self.register_buffer("proprio_mean", torch.zeros(c.proprio_dim))
         self.register_buffer("proprio_std", torch.ones(c.proprio_dim))
+        if c.observation == "state":
+            self.register_buffer("object_mean", torch.zeros(c.object_dim))
+            self.register_buffer("object_std", torch.ones(c.object_dim))
         # With geo_reference="mean" the geometric head predicts T_base_cam relative to this
         # reference pose (the training labels' mean, set with the normalisation): R = R_ref exp(omega),
         # tau = t_ref + d_tau, keeping residual angles away from 180 deg where axis-angle folds.
@@ -347,7 +361,7 @@ class CamVLALite(nn.Module):
             ValueError: on missing keys, wrong shapes, or non-finite values.
         """
         values = {}
-        for key, dim in (("action", ACTION_DIM), ("proprio", self.config.proprio_dim)):
+        for key, dim in self._normalized_inputs():
             if key not in stats or "mean" not in stats[key] or "std" not in stats[key]:
                 raise ValueError(f"normalisation stats need stats[{key!r}]['mean'] and ['std'], got {dict(stats)}")
             for part in ("mean", "std"):
@@ -366,11 +380,16 @@ class CamVLALite(nn.Module):
         for name, value in values.items():  # all checked first: a bad proprio entry leaves the action stats alone
             getattr(self, name).copy_(value)
 
+    def _normalized_inputs(self) -> list[tuple[str, int]]:
+        """(key, width) of every normalised quantity: action, proprio and, for the state policy, object."""
+        keys = [("action", ACTION_DIM), ("proprio", self.config.proprio_dim)]
+        return keys + [("object", self.config.object_dim)] if self.config.observation == "state" else keys
+
     def normalization(self) -> dict[str, dict[str, np.ndarray]]:
         """The current stats, in :meth:`set_normalization`'s format."""
         stats = {
             key: {part: getattr(self, f"{key}_{part}").detach().cpu().numpy().copy() for part in ("mean", "std")}
-            for key in ("action", "proprio")
+            for key, _ in self._normalized_inputs()
         }
         stats["hand_eye"] = {
             "rotation": self.hand_eye_rotation.detach().cpu().double().numpy().copy(),
@@ -405,6 +424,14 @@ class CamVLALite(nn.Module):
             raise ValueError(f"batch['instruction'] must be a string or {b} strings, got {instruction!r}")
         return list(instruction)
 
+    def _object_features(self, batch: Mapping[str, Any], b: int) -> torch.Tensor:
+        if "object" not in batch:
+            raise KeyError("the state policy needs batch['object'] (the task's object state); got no 'object' key")
+        obj = torch.as_tensor(batch["object"], dtype=torch.float32).to(self.device)
+        if obj.shape != (b, self.config.object_dim):
+            raise ValueError(f"object must be (B, {self.config.object_dim}) = ({b}, ...), got {tuple(obj.shape)}")
+        return (obj - self.object_mean) / self.object_std
+
     def _network(self, batch: Mapping[str, Any], augment: bool) -> dict[str, torch.Tensor | None]:
         """One forward pass: normalised chunk, hand-eye, and the features that produced them.
 
@@ -412,16 +439,21 @@ class CamVLALite(nn.Module):
             ``fused`` (B, D) trunk features and ``tau`` (B, 3) / ``omega`` (B, 3) (None without a
             geometric head; ``tau`` None when rotation-only).
         """
-        image = torch.as_tensor(batch["image"])
-        b = image.shape[0]
         proprio = torch.as_tensor(batch["proprio"], dtype=torch.float32).to(self.device)
+        b = proprio.shape[0]
+        image = torch.as_tensor(batch["image"]) if self.encoder is not None else None
         if proprio.shape != (b, self.config.proprio_dim):
             raise ValueError(f"proprio must be (B, {self.config.proprio_dim}) = ({b}, ...), got {tuple(proprio.shape)}")
-        fmap = self.encoder(self._prepare_images(image, augment))
+        fmap = None
+        if self.encoder is not None:
+            fmap = self.encoder(self._prepare_images(image, augment))
+            observation = self.pool(fmap)
+        else:
+            observation = self._object_features(batch, b)
         fused = self.trunk(
             torch.cat(
                 [
-                    self.pool(fmap),
+                    observation,
                     self.language(self._instructions(batch, b)),
                     (proprio - self.proprio_mean) / self.proprio_std,
                 ],
@@ -433,7 +465,11 @@ class CamVLALite(nn.Module):
             geo_in = fmap.mean(dim=(2, 3)) if self.config.geo_features == "encoder" else fused
             tau, omega = self.geometric_head(geo_in.detach() if self.config.geo_detach else geo_in)
             if tau is not None:
-                tau = tau + self.hand_eye_translation
+                tau = tau.float() + self.hand_eye_translation
+        # float32 out of the network whatever autocast computed it in: the losses and Rodrigues need it
+        fused = fused.float()
+        tau = None if tau is None else tau.float()
+        omega = None if omega is None else omega.float()
         # omega: the residual rotation about the reference, R_base_cam = R_ref exp(omega)
         return {"fused": fused, "tau": tau, "omega": omega}
 
@@ -548,16 +584,25 @@ class CamVLALite(nn.Module):
                 raise ValueError(f"instruction must be a non-empty string, got {instruction!r}")
             self.instruction = instruction
 
-    def _observation(self, obs: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-        if "image" not in obs or "proprio" not in obs:
-            raise KeyError(f"obs needs 'image' and 'proprio', got keys {sorted(obs)}")
-        image = np.asarray(obs["image"])
-        if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
-            raise ValueError(f"obs['image'] must be uint8 (H, W, 3), got {image.dtype} {image.shape}")
-        proprio = np.asarray(obs["proprio"], dtype=np.float32)
-        if proprio.shape != (self.config.proprio_dim,):
-            raise ValueError(f"obs['proprio'] must be ({self.config.proprio_dim},), got {proprio.shape}")
-        return image, proprio
+    def _observation(self, obs: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        """The inputs this policy reads from an env observation, checked: proprio, and the image
+        (or, for the state policy, the object state)."""
+        needed = ("object", "proprio") if self.encoder is None else ("image", "proprio")
+        missing = [k for k in needed if k not in obs]
+        if missing:
+            raise KeyError(f"obs needs {list(needed)}, got keys {sorted(obs)} (missing {missing})")
+        out = {"proprio": np.asarray(obs["proprio"], dtype=np.float32)}
+        if out["proprio"].shape != (self.config.proprio_dim,):
+            raise ValueError(f"obs['proprio'] must be ({self.config.proprio_dim},), got {out['proprio'].shape}")
+        if self.encoder is None:
+            out["object"] = np.asarray(obs["object"], dtype=np.float32)
+            if out["object"].shape != (self.config.object_dim,):
+                raise ValueError(f"obs['object'] must be ({self.config.object_dim},), got {out['object'].shape}")
+        else:
+            out["image"] = np.asarray(obs["image"])
+            if out["image"].dtype != np.uint8 or out["image"].ndim != 3 or out["image"].shape[2] != 3:
+                raise ValueError(f"obs['image'] must be uint8 (H, W, 3), got {out['image'].dtype} {out['image'].shape}")
+        return out
 
     def _pass_for(self, obs: Mapping[str, Any], new_chunk: bool = False) -> dict[str, Any]:
         """The network's outputs for ``obs``: the cached pass if it was run on this very
@@ -569,29 +614,24 @@ class CamVLALite(nn.Module):
                 is not reused (an env that returns the same observation twice still gets a new
                 inference every k steps, which matters for the sampling flow head).
         """
-        image, proprio = self._observation(obs)
+        inputs = self._observation(obs)
         last = self._last_pass
         if (
             last is not None
             and not (new_chunk and last["queued"])
             and last["instruction"] == self.instruction
-            and np.array_equal(last["image"], image)
-            and np.array_equal(last["proprio"], proprio)
+            and all(np.array_equal(last["inputs"][k], v) for k, v in inputs.items())
         ):
             return last
         if self.instruction is None:
             raise RuntimeError("no instruction: call reset(instruction=...) or set policy.instruction first")
-        out = self.predict(
-            {
-                "image": torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1)))[None],
-                "proprio": torch.from_numpy(proprio)[None],
-                "instruction": [self.instruction],
-            }
-        )
+        batch = {k: torch.from_numpy(v)[None] for k, v in inputs.items() if k != "image"}
+        if "image" in inputs:
+            batch["image"] = torch.from_numpy(np.ascontiguousarray(inputs["image"].transpose(2, 0, 1)))[None]
+        out = self.predict({**batch, "instruction": [self.instruction]})
         # Copies: an env may reuse its observation buffers in place.
         self._last_pass = {
-            "image": image.copy(),
-            "proprio": proprio.copy(),
+            "inputs": {k: v.copy() for k, v in inputs.items()},
             "instruction": self.instruction,
             "queued": False,
             "action": out["action"][0].cpu().numpy().astype(np.float32),

@@ -12,6 +12,11 @@ camvla_star     camera       camera        predicted               yes
 camvla_ddagger  camera       camera        ground_truth            yes
 ==============  ===========  ============  ======================  ===============
 
+A sixth preset, ``state``, is the privileged upper bound of the BC tables: no image at all, the
+proprio plus the task's object state (``obs["object"]``: object poses, as robosuite's
+``object-state``), base-frame actions. It tells how well the demos can be imitated at all, so that
+a gap to it is the image pathway's.
+
 The ground-truth variants keep the geometric head: it is trained either way (its loss shapes the
 encoder), and only the source of the execution rotation differs, so a dagger policy and a camvla
 policy with the same seed are the same network evaluated two ways.
@@ -36,6 +41,7 @@ from dataclasses import dataclass
 from typing import Any
 
 FRAMES = ("base", "camera")
+OBSERVATIONS = ("image", "state")
 HAND_EYE_SOURCES = ("predicted", "ground_truth", "none")
 GEO_FEATURES = ("encoder", "fused")
 GEO_ROT_LOSSES = ("axis_angle", "chordal")
@@ -62,6 +68,13 @@ PRESETS: dict[str, dict[str, Any]] = {
         "state_frame": "camera",
         "hand_eye": "ground_truth",
         "geometric_head": True,
+    },
+    "state": {
+        "observation": "state",
+        "action_frame": "base",
+        "state_frame": "base",
+        "hand_eye": "none",
+        "geometric_head": False,
     },
 }
 
@@ -93,6 +106,9 @@ class PolicyConfig:
     geo_hidden: int = 1024  # hidden width of the head MLP (paper: 1024)
     geo_layers: int = 3  # number of linear layers of the head MLP, GELU between them (paper: 3)
     lambda_ext: float = 0.1  # weight of L_ext in L = L_act + lambda * L_ext (paper: 0.1)
+    # --- observation -----------------------------------------------------------------------------
+    observation: str = "image"  # "image" (RGB + proprio) or "state" (privileged: proprio + obs["object"], no image)
+    object_dim: int = 0  # length of obs["object"] for observation="state" (set from the data)
     # --- image ---------------------------------------------------------------------------------
     encoder: str = "small_conv"  # image encoder: "small_conv" (fast on CPU) or "resnet18" (random init)
     encoder_channels: tuple[int, ...] = (32, 64, 64, 128)  # small_conv widths; the first two convs stride 2
@@ -126,6 +142,7 @@ class PolicyConfig:
     def _validate(self) -> None:
         if not isinstance(self.variant, str) or not self.variant:
             raise ValueError(f"PolicyConfig.variant must be a non-empty string, got {self.variant!r}")
+        _choice("observation", self.observation, OBSERVATIONS)
         _choice("action_frame", self.action_frame, FRAMES)
         _choice("state_frame", self.state_frame, FRAMES)
         _choice("hand_eye", self.hand_eye, HAND_EYE_SOURCES)
@@ -149,6 +166,7 @@ class PolicyConfig:
             ("language_dim", 1),
             ("proprio_dim", 1),
             ("flow_steps", 1),
+            ("object_dim", 0),
             ("chunk", 1),
             ("n_action_steps", 1),
         ):
@@ -190,6 +208,19 @@ class PolicyConfig:
             )
 
         # Cross-field rules: the variant must be executable as configured.
+        if self.observation == "state":
+            if self.object_dim < 1:
+                raise ValueError(
+                    f"PolicyConfig.observation='state' needs object_dim >= 1 (the length of obs['object']), "
+                    f"got object_dim={self.object_dim}"
+                )
+            if self.geometric_head or self.action_frame != "base" or self.state_frame != "base":
+                raise ValueError(
+                    "PolicyConfig.observation='state' has no image to predict a camera from: it needs "
+                    "geometric_head=False, action_frame='base', state_frame='base', got "
+                    f"geometric_head={self.geometric_head}, action_frame={self.action_frame!r}, "
+                    f"state_frame={self.state_frame!r}"
+                )
         if self.hand_eye == "none" and self.action_frame != "base":
             raise ValueError(
                 "PolicyConfig.hand_eye='none' needs action_frame='base' (a camera-frame action must be "

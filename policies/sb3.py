@@ -80,6 +80,11 @@ class CamVLAFeatures(BaseFeaturesExtractor):
                 f"proprio has shape {spaces['proprio'].shape}, the policy expects ({source.config.proprio_dim},)"
             )
         self.config = source.config
+        if source.encoder is None:
+            raise ValueError(
+                f"PPO fine-tunes image policies; {source.config.variant!r} (observation="
+                f"{source.config.observation!r}) has no image encoder"
+            )
         self.encoder, self.pool, self.trunk = source.encoder, source.pool, source.trunk
         with torch.no_grad():
             self.register_buffer("instruction_features", source.language([instruction]).detach().clone())

@@ -50,12 +50,15 @@ Example:
 
 from __future__ import annotations
 
+import copy
+import json
 import logging
 import math
 import os
 import random
+import shutil
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -68,13 +71,27 @@ from torch.utils.data import DataLoader, Dataset, Sampler, Subset
 from tqdm.auto import tqdm
 
 from policies.camvla_lite import CamVLALite, atomic_torch_save, compute_normalization
+from policies.precision import PRECISIONS, autocast, resolve_precision
 
-__all__ = ["CHECKPOINT_NAME", "POLICY_NAME", "TRAIN_CHECKPOINT_FORMAT", "TrainConfig", "lr_schedule", "train"]
+__all__ = [
+    "CHECKPOINT_NAME",
+    "POLICY_NAME",
+    "TRAIN_CHECKPOINT_FORMAT",
+    "TrainConfig",
+    "lr_schedule",
+    "make_optimizer",
+    "optimization_step",
+    "train",
+]
 
 logger = logging.getLogger(__name__)
 
 CHECKPOINT_NAME = "checkpoint.pt"
 POLICY_NAME = "policy.pt"
+#: The weights at the last step when a selector picked another snapshot as policy.pt.
+LAST_POLICY_NAME = "policy_last.pt"
+#: Scores of the snapshots a selector rated, and the one chosen.
+SELECTION_NAME = "selection.json"
 #: Stored in every training checkpoint; resuming refuses other files.
 TRAIN_CHECKPOINT_FORMAT = "camvla_lite_train/1"
 #: At most this many samples are read to compute the normalisation (all of a smaller dataset).
@@ -101,6 +118,9 @@ class TrainConfig:
     log_every: int = 50  # steps between TensorBoard / log lines (metrics averaged over the interval)
     eval_every: int = 0  # steps between validation passes over valid_dataset; 0 = never
     num_workers: int = 0  # DataLoader worker processes
+    ema: float = 0.0  # decay of an exponential moving average of the weights (0 = off); saved policies are the EMA
+    select_every: int = 0  # steps between snapshots scored by train()'s `selector` (rollouts); 0 = never
+    precision: str = "auto"  # "auto" (bf16 autocast where the hardware has bf16 units, else fp32), "fp32", "bf16"
     out_dir: str | os.PathLike = "outputs/train"  # checkpoint.pt, policy.pt and tb/ go here
 
     def __post_init__(self):
@@ -111,6 +131,7 @@ class TrainConfig:
             ("checkpoint_every", 0),
             ("log_every", 1),
             ("eval_every", 0),
+            ("select_every", 0),
             ("num_workers", 0),
         ):
             value = getattr(self, name)
@@ -126,6 +147,10 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be a finite number, got {value!r}")
             if value < 0 or (positive and value == 0):
                 raise ValueError(f"TrainConfig.{name} must be {'> 0' if positive else '>= 0'}, got {value!r}")
+        if isinstance(self.ema, bool) or not isinstance(self.ema, (int, float)) or not 0.0 <= self.ema < 1.0:
+            raise ValueError(f"TrainConfig.ema must be a decay in [0, 1), got {self.ema!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"TrainConfig.precision must be one of {PRECISIONS}, got {self.precision!r}")
         if not isinstance(self.device, str):
             raise ValueError(f"TrainConfig.device must be a string, got {self.device!r}")
         if self.device != "auto":
@@ -199,9 +224,11 @@ def _normalization_from(dataset: Dataset, seed: int) -> dict[str, dict[str, np.n
     indices = np.arange(n)
     if n > NORM_MAX_SAMPLES:
         indices = np.sort(np.random.default_rng(seed).choice(n, NORM_MAX_SAMPLES, replace=False))
-    actions, proprio, pads, hand_eye = [], [], [], []
+    actions, proprio, pads, hand_eye, objects = [], [], [], [], []
     for i in indices:
         sample = dataset[int(i)]
+        if "object" in sample:
+            objects.append(np.asarray(sample["object"], dtype=np.float64))
         if "T_base_cam" in sample:
             hand_eye.append(np.asarray(sample["T_base_cam"], dtype=np.float64))
         actions.append(np.asarray(sample["action"], dtype=np.float64))
@@ -214,6 +241,7 @@ def _normalization_from(dataset: Dataset, seed: int) -> dict[str, dict[str, np.n
         np.stack(proprio),
         np.stack(pads) if action.ndim == 3 else None,
         np.stack(hand_eye) if len(hand_eye) == len(indices) else None,
+        np.stack(objects) if len(objects) == len(indices) else None,
     )
 
 
@@ -330,10 +358,19 @@ def _set_rng_state(state: Mapping[str, Any]) -> None:
 
 
 def _checkpoint(
-    policy, optimizer, scheduler, step: int, cfg: TrainConfig, n_data: int, rng_per_rank: list | None = None
+    policy,
+    optimizer,
+    scheduler,
+    step: int,
+    cfg: TrainConfig,
+    n_data: int,
+    rng_per_rank: list | None = None,
+    ema: _EMA | None = None,
 ) -> dict[str, Any]:
     """The training state; ``rng_per_rank``: every rank's RNG state under DDP (``rng`` is rank 0's)."""
     extra = {} if rng_per_rank is None else {"rng_per_rank": rng_per_rank}
+    if ema is not None:
+        extra["ema"] = ema.state_dict()
     return {
         "format": TRAIN_CHECKPOINT_FORMAT,
         "step": step,
@@ -351,7 +388,9 @@ def _checkpoint(
     }
 
 
-def _restore(path: Path, policy, optimizer, scheduler, cfg: TrainConfig, n_data: int, ranks: _Ranks) -> int:
+def _restore(
+    path: Path, policy, optimizer, scheduler, cfg: TrainConfig, n_data: int, ranks: _Ranks, ema: _EMA | None = None
+) -> int:
     """Load ``path`` into the objects; returns the step it was written at.
 
     Each rank restores its own RNG state when the world size is the one the checkpoint was written
@@ -376,11 +415,63 @@ def _restore(path: Path, policy, optimizer, scheduler, cfg: TrainConfig, n_data:
         policy.language.cache.update(type(policy.language).cache_from_state(ckpt["instruction_cache"]))
     optimizer.load_state_dict(ckpt["optimizer"])
     scheduler.load_state_dict(ckpt["scheduler"])
+    if ema is not None:
+        if "ema" not in ckpt:
+            raise ValueError(f"{path} was written without an EMA of the weights; resume with ema=0 (as it was trained)")
+        ema.load_state_dict(ckpt["ema"])
     if saved_world == ranks.world_size and ranks.distributed:
         _set_rng_state(ckpt["rng_per_rank"][ranks.rank])
     elif ranks.main:
         _set_rng_state(ckpt["rng"])
     return int(ckpt["step"])
+
+
+# --------------------------------------------------------------------------------------------------
+# Weight averaging and snapshot selection
+# --------------------------------------------------------------------------------------------------
+
+
+class _EMA:
+    """Exponential moving average of a policy's parameters (buffers, e.g. the normalisation, copied).
+
+    The decay ramps up as ``min(decay, (1 + n) / (10 + n))`` after ``n`` updates, so early weights
+    do not linger (the usual warm-up of Diffusion Policy's and timm's EMA).
+    """
+
+    def __init__(self, policy: CamVLALite, decay: float):
+        self.decay, self.updates = float(decay), 0
+        self.policy = copy.deepcopy(policy).eval()
+        for p in self.policy.parameters():
+            p.requires_grad_(False)
+
+    @torch.no_grad()
+    def update(self, policy: CamVLALite) -> None:
+        self.updates += 1
+        decay = min(self.decay, (1 + self.updates) / (10 + self.updates))
+        mine = list(self.policy.parameters())
+        torch._foreach_lerp_(mine, [p.detach() for p in policy.parameters()], 1.0 - decay)
+        for b_mine, b in zip(self.policy.buffers(), policy.buffers(), strict=True):
+            b_mine.copy_(b)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"updates": self.updates, "model": {k: v.detach().cpu() for k, v in self.policy.state_dict().items()}}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self.updates = int(state["updates"])
+        self.policy.load_state_dict(state["model"])
+
+
+def _write_selection(path: Path, history: list[dict[str, Any]], chosen: dict[str, Any] | None) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps({"snapshots": history, "chosen": chosen}, indent=2))
+    os.replace(tmp, path)
+
+
+def _read_selection(path: Path, up_to_step: int) -> list[dict[str, Any]]:
+    """The scored snapshots of an interrupted run, up to the step it resumes from."""
+    if not path.is_file():
+        return []
+    return [h for h in json.loads(path.read_text())["snapshots"] if h["step"] <= up_to_step]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -395,7 +486,7 @@ def _seed_everything(seed: int) -> None:
 
 
 @torch.no_grad()
-def _evaluate(policy: CamVLALite, loader: DataLoader, seed: int, ranks: _Ranks) -> dict[str, float]:
+def _evaluate(policy: CamVLALite, loader: DataLoader, seed: int, ranks: _Ranks, precision: str) -> dict[str, float]:
     """Mean validation metrics (sample-weighted, over all ranks' shares); the training RNG streams are
     left untouched."""
     was_training = policy.training
@@ -407,7 +498,8 @@ def _evaluate(policy: CamVLALite, loader: DataLoader, seed: int, ranks: _Ranks) 
         torch.manual_seed(seed)
         for batch in loader:
             b = len(batch["action"])
-            _, metrics = policy(batch, prefix="valid")
+            with autocast(precision, policy.device):
+                _, metrics = policy(batch, prefix="valid")
             for k, v in metrics.items():
                 sums[k] = sums.get(k, 0.0) + v * b
             count += b
@@ -432,12 +524,60 @@ def _format_metrics(metrics: Mapping[str, float]) -> str:
     return " ".join(parts)
 
 
+def optimization_step(
+    model: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    batch: Mapping[str, Any],
+    precision: str,
+    device: torch.device,
+    grad_clip: float = 1.0,
+    world_size: int = 1,
+    step: int = 0,
+) -> dict[str, float]:
+    """One gradient step on ``batch``: forward under the precision's autocast, backward, clipping,
+    optimizer step. Returns the batch's ``train/*`` metrics (means over the ranks under DDP) with
+    ``train/grad_norm`` and ``train/lr``. The trainer and ``benchmarks/train_throughput.py`` both
+    use it, so the benchmark times exactly what training runs.
+
+    Raises:
+        FloatingPointError: a non-finite loss (on every rank together).
+    """
+    with autocast(precision, device):
+        loss, metrics = model(batch, prefix="train")
+    if world_size > 1:  # before the check, so that every rank raises together
+        metrics = _mean_over_ranks(metrics, device, world_size)
+    if not math.isfinite(metrics["train/loss"]):
+        raise FloatingPointError(f"non-finite training loss {metrics['train/loss']} at step {step}")
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()  # under DDP the gradients arrive averaged over the ranks
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    if grad_clip > 0:
+        grad_norm = float(torch.nn.utils.clip_grad_norm_(params, grad_clip))
+    else:
+        grad_norm = float(torch.norm(torch.stack([p.grad.norm() for p in params if p.grad is not None])))
+    metrics["train/grad_norm"] = grad_norm
+    metrics["train/lr"] = optimizer.param_groups[0]["lr"]
+    optimizer.step()
+    return metrics
+
+
+def make_optimizer(policy: CamVLALite, cfg: TrainConfig, device: torch.device) -> torch.optim.Optimizer:
+    """AdamW over the trainable parameters; the fused kernel (one pass over all of them) on CPU and CUDA."""
+    return torch.optim.AdamW(
+        [p for p in policy.parameters() if p.requires_grad],
+        lr=cfg.lr,
+        weight_decay=cfg.weight_decay,
+        fused=device.type in ("cpu", "cuda"),
+    )
+
+
 def train(
     policy: CamVLALite,
     train_dataset: Dataset,
     cfg: TrainConfig,
     valid_dataset: Dataset | None = None,
     resume: bool = False,
+    selector: Callable[[int, Path], Mapping[str, Any]] | None = None,
 ) -> dict[str, float]:
     """Behaviour-cloning training of ``policy`` on ``train_dataset`` (see the module docstring).
 
@@ -451,6 +591,11 @@ def train(
         cfg: the options.
         valid_dataset: evaluated every ``cfg.eval_every`` steps (``valid/*`` scalars).
         resume: continue from ``out_dir/checkpoint.pt``.
+        selector: scores a saved snapshot: ``selector(step, policy_path) -> {"score": float, ...}``
+            (e.g. rollout success on training views with placements disjoint from the test
+            placements). Called on rank 0 every ``cfg.select_every`` steps and at the last step; the
+            scores go to ``out_dir/selection.json`` and the best-scoring snapshot (the later one on a
+            tie) becomes ``policy.pt``, the last step's weights ``policy_last.pt``.
 
     Returns:
         ``train/loss`` (mean over the last log interval), the other ``train/*`` metrics of that
@@ -486,15 +631,17 @@ def train(
         if main:
             logger.info("computing normalisation from %d training samples", min(n_data, NORM_MAX_SAMPLES))
         policy.set_normalization(_normalization_from(train_dataset, cfg.seed))  # a function of the data
+    precision = resolve_precision(cfg.precision, device)
     policy.to(device)
+    if main:
+        logger.info("training on %s in %s", device, precision)
     policy.train()
-    optimizer = torch.optim.AdamW(
-        [p for p in policy.parameters() if p.requires_grad], lr=cfg.lr, weight_decay=cfg.weight_decay
-    )
+    optimizer = make_optimizer(policy, cfg, device)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_schedule(s, cfg) / cfg.lr)
+    ema = _EMA(policy, cfg.ema) if cfg.ema > 0 else None
     step = 0
     if resume:
-        step = _restore(ckpt_path, policy, optimizer, scheduler, cfg, n_data, ranks)
+        step = _restore(ckpt_path, policy, optimizer, scheduler, cfg, n_data, ranks, ema)
         if main:
             logger.info("resumed %s at step %d", ckpt_path, step)
     model: torch.nn.Module = policy
@@ -531,27 +678,19 @@ def train(
     n_sum = 0
     last_train: dict[str, float] = {}
     last_valid: dict[str, float] = {}
+    selection_path = out_dir / SELECTION_NAME
+    history = _read_selection(selection_path, step) if (resume and selector is not None and main) else []
     batches = iter(loader)
     bar = tqdm(total=cfg.steps, initial=step, desc="train", dynamic_ncols=True, disable=None if main else True)
     try:
         while step < cfg.steps:
             batch = next(batches)
-            loss, metrics = model(batch, prefix="train")
-            if ranks.distributed:  # before the check, so that every rank raises together
-                metrics = _mean_over_ranks(metrics, device, ranks.world_size)
-            if not math.isfinite(metrics["train/loss"]):
-                raise FloatingPointError(f"non-finite training loss {metrics['train/loss']} at step {step}")
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()  # under DDP the gradients arrive averaged over the ranks
-            params = [p for group in optimizer.param_groups for p in group["params"]]
-            if cfg.grad_clip > 0:
-                grad_norm = float(torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip))
-            else:
-                grad_norm = float(torch.norm(torch.stack([p.grad.norm() for p in params if p.grad is not None])))
-            metrics["train/grad_norm"] = grad_norm
-            metrics["train/lr"] = optimizer.param_groups[0]["lr"]
-            optimizer.step()
+            metrics = optimization_step(
+                model, optimizer, batch, precision, device, cfg.grad_clip, ranks.world_size, step=step
+            )
             scheduler.step()
+            if ema is not None:
+                ema.update(policy)
             step += 1
             bar.update(1)
             for k, v in metrics.items():
@@ -567,7 +706,7 @@ def train(
                     logger.info("step %d/%d %s", step, cfg.steps, _format_metrics(last_train))
                 sums, n_sum = {}, 0
             if valid_loader is not None and (step % cfg.eval_every == 0 or step == cfg.steps):
-                last_valid = _evaluate(policy, valid_loader, cfg.seed, ranks)
+                last_valid = _evaluate(ema.policy if ema else policy, valid_loader, cfg.seed, ranks, precision)
                 if main:
                     for k, v in last_valid.items():
                         writer.add_scalar(k, v, step)
@@ -579,11 +718,22 @@ def train(
                     dist.all_gather_object(rng_per_rank, _rng_state())
                 if main:
                     atomic_torch_save(
-                        _checkpoint(policy, optimizer, scheduler, step, cfg, n_data, rng_per_rank), ckpt_path
+                        _checkpoint(policy, optimizer, scheduler, step, cfg, n_data, rng_per_rank, ema), ckpt_path
                     )
                     logger.info("checkpoint at step %d: %s", step, ckpt_path)
                 if ranks.distributed:
                     _barrier(device)  # nobody goes on (and may read it) before the file is complete
+            if selector is not None and ((cfg.select_every and step % cfg.select_every == 0) or step == cfg.steps):
+                if main:
+                    snapshot = (ema.policy if ema else policy).save(out_dir / "snapshots" / f"step_{step:06d}.pt")
+                    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+                        result = dict(selector(step, snapshot))
+                    history.append({"step": step, "path": str(snapshot), **result})
+                    _write_selection(selection_path, history, None)
+                    writer.add_scalar("select/score", float(result["score"]), step)
+                    logger.info("step %d: selection score %.4g", step, float(result["score"]))
+                if ranks.distributed:
+                    _barrier(device)
     finally:
         bar.close()
         if writer is not None:
@@ -591,7 +741,17 @@ def train(
         del batches  # shuts worker processes down
 
     if main:
-        policy.save(out_dir / POLICY_NAME)
+        final = ema.policy if ema else policy
+        if history:  # the best snapshot by its score (the later on a tie) is the policy
+            chosen = max(history, key=lambda h: (float(h["score"]), h["step"]))
+            final.save(out_dir / LAST_POLICY_NAME)
+            tmp = out_dir / f".{POLICY_NAME}.tmp"
+            shutil.copyfile(chosen["path"], tmp)
+            os.replace(tmp, out_dir / POLICY_NAME)
+            _write_selection(selection_path, history, chosen)
+            logger.info("selected the snapshot of step %d (score %.4g)", chosen["step"], float(chosen["score"]))
+        else:
+            final.save(out_dir / POLICY_NAME)
     if ranks.distributed:
         _barrier(device)
         if ranks.created:
@@ -599,4 +759,5 @@ def train(
     seconds = time.perf_counter() - start_time
     if main:
         logger.info("trained to step %d in %.1f s; policy saved to %s", step, seconds, out_dir / POLICY_NAME)
-    return {**last_train, **last_valid, "steps": step, "seconds": seconds}
+    selected = {"selected_step": chosen["step"]} if main and history else {}
+    return {**last_train, **last_valid, **selected, "steps": step, "seconds": seconds, "precision": precision}

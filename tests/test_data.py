@@ -135,6 +135,22 @@ def test_dataset_shapes_padding_and_splits(lift_demos):
     assert set(train.demos).isdisjoint(valid.demos) and len(train.demos) + len(valid.demos) == 3
 
 
+def test_state_dataset_needs_no_views_and_matches_the_image_one(lift_demos):
+    """images=False (the privileged state policy): one sample per (demo, step), the demos' object state."""
+    path, _ = lift_demos
+    state = DemoDataset(path, chunk=10, split="all", images=False)
+    imaged = DemoDataset(path, chunk=10, split="all", object_state=True, azimuths=[0.0])
+    assert len(state) == len(imaged) and state.view_files == [] and state.object_dim == 10
+    a, b = state[5], imaged[5]
+    assert "image" not in a and "T_base_cam" not in a and a["object"].shape == (10,)
+    for key in ("proprio", "object", "action", "action_is_pad"):
+        assert torch.equal(a[key], b[key]), key
+    with open_demos(path) as f:  # the stored object state of that step
+        np.testing.assert_array_equal(a["object"].numpy(), f["data/demo_0/obs/object"][5])
+    with pytest.raises(ValueError, match="images=False has no camera"):
+        DemoDataset(path, images=False, action_frame="camera")
+
+
 def test_lazy_matches_in_memory_and_loads_in_workers(lift_demos):
     path, _ = lift_demos
     eager, lazy = DemoDataset(path, split="all"), DemoDataset(path, split="all", in_memory=False)

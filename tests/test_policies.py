@@ -35,7 +35,7 @@ TINY = {
     "crop": 2,
 }
 VARIANTS = {
-    **{name: (name, {}) for name in PRESETS},
+    **{name: (name, {"object_dim": 5} if name == "state" else {}) for name in PRESETS},
     "rotation_only": ("camvla", {"geo_rotation_only": True}),
     "fused": ("camvla", {"geo_features": "fused"}),
     "fused_detach": ("camvla", {"geo_features": "fused", "geo_detach": True}),
@@ -72,6 +72,7 @@ def random_batch(b: int = 6, chunk: int = 4, size: int = 32, seed: int = 0) -> d
         "omega": geometry.matrix_to_axis_angle_torch(R),
         "T_base_cam": T,
         "instruction": [INSTRUCTIONS[i % 2] for i in range(b)],
+        "object": torch.randn(b, 5, generator=g),  # read by the state policy only
     }
 
 
@@ -590,3 +591,58 @@ def test_minilm_embeddings_offline(monkeypatch):
     assert similar > float(emb["lift the cube"] @ emb["open the door"])
     loss, _ = policy(random_batch())  # "open the door" is cached already, "lift the cube" too
     assert torch.isfinite(loss)
+
+
+# --------------------------------------------------------------------------------------------------
+# The privileged state policy
+# --------------------------------------------------------------------------------------------------
+
+
+def test_state_policy_reads_the_object_state_not_the_image():
+    torch.manual_seed(0)
+    policy = CamVLALite(tiny("state", object_dim=5)).eval()
+    assert policy.encoder is None and policy.geometric_head is None
+    policy.set_normalization(
+        {
+            "action": {"mean": np.zeros(7), "std": np.ones(7)},
+            "proprio": {"mean": np.zeros(8), "std": np.ones(8)},
+            "object": {"mean": np.full(5, 0.5), "std": np.full(5, 2.0)},
+        }
+    )
+    obs = {"proprio": np.zeros(8, np.float32), "object": np.ones(5, np.float32)}
+    policy.reset(instruction=INSTRUCTIONS[0])
+    a = policy.select_action({**obs, "image": np.zeros((24, 24, 3), np.uint8)})
+    policy.reset()
+    b = policy.select_action({**obs, "image": np.full((24, 24, 3), 255, np.uint8)})
+    np.testing.assert_array_equal(a, b)  # the image is ignored
+    policy.reset()
+    c = policy.select_action({**obs, "object": np.zeros(5, np.float32)})
+    assert not np.allclose(a, c)  # the object state is not
+    policy.reset()
+    with pytest.raises(KeyError, match="missing \\['object'\\]"):
+        policy.select_action({"proprio": obs["proprio"], "image": np.zeros((24, 24, 3), np.uint8)})
+    with pytest.raises(ValueError, match=r"obs\['object'\] must be \(5,\)"):
+        policy.select_action({**obs, "object": np.zeros(4, np.float32)})
+
+
+@pytest.mark.parametrize(
+    "overrides, match",
+    [
+        ({}, "needs object_dim >= 1"),
+        ({"object_dim": 3, "geometric_head": True}, "has no image to predict a camera from"),
+        ({"object_dim": 3, "observation": "depth"}, "observation must be one of"),
+    ],
+)
+def test_state_policy_config_errors(overrides, match):
+    with pytest.raises(ValueError, match=match):
+        PolicyConfig.preset("state", **overrides)
+
+
+def test_state_policy_round_trips_through_a_checkpoint(tmp_path):
+    torch.manual_seed(0)
+    policy = CamVLALite(tiny("state", object_dim=5))
+    policy.object_mean.fill_(0.25)
+    loaded = CamVLALite.load(policy.save(tmp_path / "state.pt"))
+    assert loaded.config == policy.config and torch.equal(loaded.object_mean, policy.object_mean)
+    batch = random_batch()
+    torch.testing.assert_close(loaded.predict(batch)["action"], policy.eval().predict(batch)["action"])

@@ -254,3 +254,69 @@ def test_checkpoint_write_failure_keeps_previous_checkpoint(tmp_path, monkeypatc
     assert ckpt["step"] == 5
     # ... and it is usable: resuming finishes the run.
     assert train(make_policy(), ds, cfg, resume=True)["steps"] == 10
+
+
+# --------------------------------------------------------------------------------------------------
+# Precision, EMA, snapshot selection
+# --------------------------------------------------------------------------------------------------
+
+
+def test_precision_auto_follows_the_hardware(monkeypatch):
+    from policies import precision
+
+    monkeypatch.setattr(precision, "cpu_has_amx", lambda: False)
+    assert precision.resolve_precision("auto", torch.device("cpu")) == "fp32"  # emulated bf16 is slower
+    monkeypatch.setattr(precision, "cpu_has_amx", lambda: True)
+    assert precision.resolve_precision("auto", torch.device("cpu")) == "bf16"
+    assert precision.resolve_precision("fp32", torch.device("cpu")) == "fp32"
+    with pytest.raises(ValueError, match="precision must be one of"):
+        TrainConfig(precision="fp16")
+
+
+def test_bf16_step_loss_is_close_to_fp32_on_the_same_batch():
+    """The same weights and batch under bf16 autocast give the fp32 loss to within bf16's precision,
+    and the gradients point the same way."""
+    from policies.precision import autocast
+
+    torch.manual_seed(0)
+    policy = CamVLALite(PolicyConfig.camvla(**{**TINY, "crop": 0}))
+    batch = next(iter(torch.utils.data.DataLoader(SyntheticDemos(16), batch_size=16)))
+    losses, grads = {}, {}
+    for precision in ("fp32", "bf16"):
+        policy.zero_grad()
+        with autocast(precision, torch.device("cpu")):
+            loss, _ = policy(batch)
+        loss.backward()
+        losses[precision] = float(loss.detach())
+        grads[precision] = torch.cat([p.grad.flatten() for p in policy.parameters() if p.grad is not None])
+    assert losses["bf16"] == pytest.approx(losses["fp32"], rel=2e-2)
+    cosine = torch.nn.functional.cosine_similarity(grads["bf16"], grads["fp32"], dim=0)
+    assert cosine > 0.99
+
+
+def test_ema_and_rollout_selection_pick_the_best_snapshot(tmp_path):
+    """select_every: snapshots are scored (here by a fake selector preferring step 4), the best one
+    becomes policy.pt, the last weights policy_last.pt; with ema the snapshots hold the average."""
+    import json
+
+    torch.manual_seed(0)
+    policy = CamVLALite(PolicyConfig.camvla(**TINY))
+    cfg = TrainConfig(
+        steps=8, batch_size=8, warmup_steps=1, lr=1e-3, select_every=4, ema=0.9, log_every=4, out_dir=tmp_path
+    )
+    scored = []
+
+    def selector(step, path):
+        scored.append((step, CamVLALite.load(path)))
+        return {"score": 1.0 if step == 4 else 0.5}
+
+    metrics = train(policy, SyntheticDemos(32), cfg, selector=selector)
+    assert [s for s, _ in scored] == [4, 8] and metrics["selected_step"] == 4
+    chosen = CamVLALite.load(tmp_path / POLICY_NAME)
+    for a, b in zip(chosen.state_dict().values(), scored[0][1].state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    last = CamVLALite.load(tmp_path / "policy_last.pt")
+    # the EMA lags the raw weights: the saved last policy is not the trained module itself
+    assert not torch.equal(last.trunk[0].weight, policy.trunk[0].weight)
+    selection = json.loads((tmp_path / "selection.json").read_text())
+    assert selection["chosen"]["step"] == 4 and len(selection["snapshots"]) == 2

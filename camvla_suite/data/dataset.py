@@ -14,7 +14,11 @@ T_base_cam         (4, 4) float32      the full hand-eye at step t
 instruction        str                 the task's language instruction
 view_id            int                 index of the view file in :attr:`DemoDataset.view_files`
 azimuth_deg        float               the view's azimuth
+object             (d,) float32        the task's object state (``object_state=True`` only)
 =================  ==================  =======================================================
+
+``images=False`` (the privileged state policy) needs no rendered view: one sample per (demo, step)
+without ``image``, hand-eye or view keys, and with ``object``.
 
 Camera-frame labels are computed here, never stored: ``a_c = [R^T dp, R^T dr, g]`` with the
 rotation of the step the action is executed at (what :class:`wrappers.CameraCentricAction` uses).
@@ -74,6 +78,8 @@ class DemoDataset(Dataset):
         in_memory: load all images now (True) or read them per sample (False).
         azimuths: keep only views with these azimuths (degrees, to 1e-6).
         drift: with ``views=None``, use the drifting-camera files instead of the fixed ones.
+        object_state: add ``object``, the demos' privileged object state.
+        images: False: no views at all (see the module docstring); implies ``object_state``.
 
     Raises:
         FileNotFoundError / DemoFileError: missing or foreign files. ValueError: bad options, no views,
@@ -92,6 +98,8 @@ class DemoDataset(Dataset):
         in_memory: bool = True,
         azimuths: Sequence[float] | None = None,
         drift: bool = False,
+        object_state: bool = False,
+        images: bool = True,
     ):
         if action_frame not in FRAMES:
             raise ValueError(f"action_frame must be one of {FRAMES}, got {action_frame!r}")
@@ -118,6 +126,23 @@ class DemoDataset(Dataset):
             self.demos = names
             self._actions = {n: f["data"][n]["actions"][()].astype(np.float64) for n in names}
             self._proprio = {n: f["data"][n]["obs"]["proprio"][()].astype(np.float64) for n in names}
+            self.object_state = bool(object_state) or not images
+            self._object = {}
+            if self.object_state:
+                if "object" not in f["data"][names[0]]["obs"]:
+                    raise ValueError(f"{self.demo_path} stores no obs/object: the state policy needs the object state")
+                self._object = {n: f["data"][n]["obs"]["object"][()].astype(np.float32) for n in names}
+        self.images = bool(images)
+        if not self.images:
+            if action_frame != "base" or state_frame != "base":
+                raise ValueError(
+                    f"images=False has no camera: it needs action_frame='base' and state_frame='base', got "
+                    f"{action_frame!r} and {state_frame!r}"
+                )
+            self.view_files, self.views, self._images, self.image_size = [], [], None, None
+            self._index = [(None, n, t) for n in names for t in range(len(self._actions[n]))]
+            self._handles = {}
+            return
         self.view_files = self._find_views(views, fingerprint, azimuths, drift)
         self.views: list[dict[str, Any]] = []
         self._T_base_cam: list[dict[str, np.ndarray]] = []
@@ -157,6 +182,11 @@ class DemoDataset(Dataset):
             )
         return [path for _, path in sorted(chosen)]
 
+    @property
+    def object_dim(self) -> int:
+        """Width of ``object`` (0 without ``object_state``)."""
+        return int(self._object[self.demos[0]].shape[-1]) if self.object_state else 0
+
     def __len__(self) -> int:
         return len(self._index)
 
@@ -171,6 +201,8 @@ class DemoDataset(Dataset):
     def sample(self, index: int) -> dict[str, Any]:
         """The sample as numpy arrays (``__getitem__`` converts to torch)."""
         v, name, t = self._index[index]
+        if not self.images:
+            return self._state_sample(name, t)
         actions = self._actions[name]
         T_all = self._T_base_cam[v][name]
         steps = np.arange(t, t + self.chunk)
@@ -194,6 +226,19 @@ class DemoDataset(Dataset):
             "instruction": self.instruction,
             "view_id": v,
             "azimuth_deg": float(self.views[v]["azimuth_deg"]),
+            **({"object": self._object[name][t]} if self.object_state else {}),
+        }
+
+    def _state_sample(self, name: str, t: int) -> dict[str, Any]:
+        """A sample without image or view: base-frame proprio, object state and the action chunk."""
+        actions = self._actions[name]
+        steps = np.arange(t, t + self.chunk)
+        return {
+            "proprio": self._proprio[name][t].astype(np.float32),
+            "object": self._object[name][t],
+            "action": actions[np.minimum(steps, len(actions) - 1)].astype(np.float32),
+            "action_is_pad": steps >= len(actions),
+            "instruction": self.instruction,
         }
 
     def __getitem__(self, index: int) -> dict[str, Any]:

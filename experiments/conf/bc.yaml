@@ -13,6 +13,7 @@ defaults:
 
 name: null              # run name; null = the variant (camvla, baseline, camvla_dagger, ...)
 seed: 0                 # seeds training; the demos and evaluation have their own seeds below
+seeds: null             # a list, e.g. [0,1,2]: one run per training seed in <name>/seed<k>, aggregated in <name>/seeds.json
 device: auto            # auto / cpu / cuda / cuda:1
 resume: false           # continue the run in out_dir (a finished run is re-evaluated only)
 overwrite: false        # delete an existing run folder of the same name first
@@ -42,6 +43,13 @@ train:
   log_every: 50
   eval_every: 500       # validation loss on the held-out demos
   num_workers: 0
+  ema: 0.0              # EMA decay of the weights (0 = off); the saved policy is the average
+  select_every: 0       # steps between snapshots scored by rollouts on the training views (0 = keep the last weights)
+  precision: auto       # auto: bf16 autocast on a CPU with AMX (or a bf16 GPU), else fp32; or fp32 / bf16
+
+select:                 # checkpoint selection (train.select_every > 0): never on the test views or placements
+  episodes: 2           # per training view
+  seed: 2000000         # episode j resets with seed + j: disjoint from the demos' and eval.seed's placements
 
 eval:
   views: null           # null = the 5-deg test grid marked against data.train_views' interval

@@ -1,4 +1,6 @@
 # Options shared by every variant (policies/config.py documents each field).
+observation: image          # image, or state (the privileged bound: policy=state)
+object_dim: 0              # set from the data for observation=state
 # A variant file (baseline.yaml, camvla.yaml, ...) sets the frames and the hand-eye source on top.
 encoder: small_conv        # small_conv (CPU) or resnet18 (GPU; +profile=paper)
 encoder_channels: [32, 64, 64, 128]

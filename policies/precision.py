@@ -1,0 +1,66 @@
+"""Training precision: bf16 autocast and channels-last where the hardware has bf16 matrix units.
+
+``precision="auto"`` (the default of :class:`policies.training.TrainConfig`) resolves to
+
+- ``"bf16"`` on a CPU with AMX (Intel Sapphire Rapids and later: ``torch.cpu._is_amx_tile_supported``)
+  or on a CUDA device that supports bf16: the forward pass runs under
+  ``torch.autocast(device, dtype=torch.bfloat16)``; parameters, optimizer state, gradients and the
+  losses stay float32 (the policy casts its head outputs to float32 before any loss);
+- ``"fp32"`` everywhere else: on a CPU without AMX, bf16 is emulated and slower than fp32.
+
+Measured and not used (``benchmarks/train_throughput.py``, CamVLA-lite at 84 px, batch 64, 2 cores
+with AMX): channels-last convolutions (fp32 175 -> 171-186 ms per step, bf16 95 -> 110 ms) and
+``torch.compile`` of the encoder (slower than eager here, after a 17-34 s compile).
+
+Example:
+    >>> resolve_precision("fp32", torch.device("cpu"))
+    'fp32'
+    >>> resolve_precision("fp16", torch.device("cpu"))
+    Traceback (most recent call last):
+    ...
+    ValueError: precision must be one of ('auto', 'fp32', 'bf16'), got 'fp16'
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+
+import torch
+
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_has_amx() -> bool:
+    """Whether this CPU has AMX tiles (bf16 matrix units), as PyTorch's oneDNN sees them."""
+    probe = getattr(torch.cpu, "_is_amx_tile_supported", None)
+    try:
+        return bool(probe()) if probe is not None else False
+    except RuntimeError:  # pragma: no cover - a build without the probe's backend
+        return False
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """``"auto"`` -> ``"bf16"`` where bf16 has hardware support on ``device`` (see the module
+    docstring), else ``"fp32"``; ``"fp32"`` / ``"bf16"`` are returned as asked.
+
+    Raises:
+        ValueError: an unknown precision, or ``"bf16"`` on a CUDA device without bf16.
+    """
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    device = torch.device(device)
+    cuda_bf16 = device.type == "cuda" and torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    if precision == "auto":
+        return "bf16" if (device.type == "cpu" and cpu_has_amx()) or cuda_bf16 else "fp32"
+    if precision == "bf16" and device.type == "cuda" and not cuda_bf16:
+        raise ValueError(f"precision='bf16' but {device} does not support bf16; use 'fp32' or 'auto'")
+    return precision
+
+
+def autocast(precision: str, device: torch.device):
+    """The autocast context of a resolved precision (a no-op context for ``"fp32"``)."""
+    if precision == "bf16":
+        return torch.autocast(torch.device(device).type, dtype=torch.bfloat16)
+    return contextlib.nullcontext()

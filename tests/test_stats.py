@@ -1,0 +1,72 @@
+"""Interval maths and the paired test against hand-computed values."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from camvla_suite.stats import format_rate, mcnemar, paired_comparison, seed_summary, wilson_interval
+
+
+def test_wilson_matches_hand_computation():
+    # 27/30 by hand: p = 0.9, z^2/n = 0.128049, centre = (0.9 + 0.064025) / 1.128049 = 0.854595,
+    # half = 1.959964 * sqrt(0.003 + 0.0010671) / 1.128049 = 0.110809
+    lo, hi = wilson_interval(27, 30)
+    assert lo == pytest.approx(0.854595 - 0.110809, abs=1e-5)
+    assert hi == pytest.approx(0.854595 + 0.110809, abs=1e-5)
+    # 0/10: lower bound 0, upper z^2 / (n + z^2) = 3.841459 / 13.841459
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(3.841459 / 13.841459, abs=1e-6)
+    lo, hi = wilson_interval(10, 10)
+    assert hi == pytest.approx(1.0) and lo == pytest.approx(10 / 13.841459, abs=1e-6)
+
+
+@pytest.mark.parametrize("successes, n", [(-1, 10), (11, 10), (1, 0), (0.5, 10)])
+def test_wilson_rejects_bad_counts(successes, n):
+    with pytest.raises(ValueError, match="must be"):
+        wilson_interval(successes, n)
+
+
+def test_seed_summary_matches_t_interval():
+    s = seed_summary([0.6, 0.7, 0.8])
+    assert s["mean"] == pytest.approx(0.7) and s["std"] == pytest.approx(0.1)
+    half = 4.302653 * 0.1 / math.sqrt(3)  # t_{0.975, 2} = 4.302653
+    assert s["ci95"] == pytest.approx([0.7 - half, 0.7 + half], abs=1e-5)
+    one = seed_summary([0.5])
+    assert one["std"] is None and one["ci95"] is None
+    assert seed_summary([0.95, 1.0, 1.0])["ci95"][1] == 1.0  # clipped to a rate
+
+
+@pytest.mark.parametrize("rates", [[], [1.2], [float("nan")]])
+def test_seed_summary_rejects_bad_input(rates):
+    with pytest.raises(ValueError):
+        seed_summary(rates)
+
+
+def test_mcnemar_exact_binomial():
+    # 6 discordant pairs, 5 favour a: p = 2 * P(X <= 1 | n=6, 1/2) = 2 * 7 / 64
+    a = [1, 1, 1, 1, 1, 0, 1, 0]
+    b = [0, 0, 0, 0, 0, 1, 1, 0]
+    r = mcnemar(a, b)
+    assert (r["a_only"], r["b_only"], r["both"], r["neither"]) == (5, 1, 1, 1)
+    assert r["p_value"] == pytest.approx(14 / 64)
+    assert mcnemar([1, 0], [1, 0])["p_value"] == 1.0
+    with pytest.raises(ValueError, match="equally long"):
+        mcnemar([1, 0], [1])
+
+
+def test_paired_comparison_matches_by_view_and_seed():
+    a = [{"azimuth_deg": az, "seed": s, "success": True} for az in (0.0, 5.0) for s in (1, 2)]
+    b = [{"azimuth_deg": az, "seed": s, "success": az == 0.0} for az in (0.0, 5.0, 10.0) for s in (2, 1)]
+    r = paired_comparison(a, b)
+    assert r["n"] == 4 and r["a_only"] == 2 and r["b_only"] == 0
+    assert paired_comparison(a, b, azimuths=[0.0])["a_only"] == 0
+    with pytest.raises(ValueError, match="share no"):
+        paired_comparison(a, [{"azimuth_deg": 90.0, "seed": 1, "success": True}])
+
+
+def test_format_rate():
+    assert format_rate(None) == "n/a"
+    assert format_rate(0.5) == "50.0%"
+    assert format_rate(0.5, ci=(0.4, 0.6)) == "50.0% [40.0, 60.0]"
