@@ -31,6 +31,7 @@ def main(cfg: DictConfig) -> None:
         render_quality=cfg.render_quality,
         overwrite=cfg.overwrite,
         progress=cfg.progress,
+        workers=cfg.workers,
     )
     print(f"{len(files)} view files in {files[0].parent}")
 

@@ -135,6 +135,22 @@ def test_dataset_shapes_padding_and_splits(lift_demos):
     assert set(train.demos).isdisjoint(valid.demos) and len(train.demos) + len(valid.demos) == 3
 
 
+def test_parallel_rendering_writes_the_same_files(lift_demos, tmp_path):
+    """workers=2 renders views in two processes: the same images and hand-eyes as in-process."""
+    import shutil
+
+    path, files = lift_demos
+    copy = tmp_path / "copy.hdf5"
+    shutil.copyfile(path, copy)
+    parallel = render_views(copy, VIEWS, image_size=64, progress=False, workers=2)
+    assert [p.name for p in parallel] == [p.name for p in files]
+    for a, b in zip(files, parallel, strict=True):
+        with h5py.File(a, "r") as fa, h5py.File(b, "r") as fb:
+            for name in ("demo_0", "demo_2"):
+                np.testing.assert_array_equal(fa[name]["images"][()], fb[name]["images"][()])
+                np.testing.assert_array_equal(fa[name]["T_base_cam"][()], fb[name]["T_base_cam"][()])
+
+
 def test_state_dataset_needs_no_views_and_matches_the_image_one(lift_demos):
     """images=False (the privileged state policy): one sample per (demo, step), the demos' object state."""
     path, _ = lift_demos

@@ -114,6 +114,7 @@ def render_views(
     render_quality: str = "fast",
     overwrite: bool = False,
     progress: bool = True,
+    workers: int = 0,
 ) -> list[Path]:
     """Render views of every demo in a demo file; returns the view files (existing ones are kept).
 
@@ -127,76 +128,125 @@ def render_views(
         render_quality: ``"fast"`` or ``"full"``.
         overwrite: re-render views whose file exists.
         progress: show a progress bar.
+        workers: processes rendering views side by side (each its own env and files); 0 = one per
+            CPU core, capped by the number of views to render; 1 = in this process.
 
     Raises:
         DemoFileError: not a demo file. ValueError: a bad view spec.
     """
     from tqdm import tqdm
 
-    from camvla_suite.envs import make_orbit
-
     if isinstance(views, str):
         views = ViewGrid.named(views)
     elif isinstance(views, View):
         views = [views]
+    if int(workers) < 0:
+        raise ValueError(f"workers must be >= 0, got {workers}")
     out_dir = views_dir(demo_path)
     out_dir.mkdir(parents=True, exist_ok=True)
     size = (int(image_size), int(image_size))
+    options = {"size": size, "pivot": pivot, "drift": drift, "drift_seed": drift_seed, "render_quality": render_quality}
     written: list[Path] = []
+    todo: list[tuple[View, Path]] = []
     with open_demos(demo_path) as f:
-        spec = read_spec(f)
         fingerprint = demos_fingerprint(f)
-        names = sorted(demo_names(f), key=lambda n: int(n.split("_")[1]))
-        env = spec.make(camera="agentview", image_size=size[0], render_quality=render_quality)
-        try:
-            # robosuite applies its visual settings (e.g. hides the gripper's sites) on reset, not
-            # on construction: reset once so replayed frames look exactly like live ones.
-            env.reset(seed=0)
-            adapter = env.unwrapped
-            orbit = make_orbit(env, pivot=pivot)
-            todo = []
-            for view in views:
-                resolved = orbit.resolve(view)
-                path = out_dir / f"{view_key(resolved, size, drift, drift_seed, render_quality)}.hdf5"
-                written.append(path)
-                if path.exists() and not overwrite:
-                    check_views_file(path, fingerprint)
-                    continue
-                todo.append((resolved, path))
-            total = sum(int(f["data"][n].attrs["num_samples"]) for n in names) * len(todo)
-            bar = tqdm(total=total, desc=f"render {Path(demo_path).name}", unit="img", disable=not progress)
+        frames = int(f["data"].attrs["total"])
+    with _Renderer(demo_path, **options) as renderer:  # resolving a view needs the env's orbit
+        for view in views:
+            resolved = renderer.orbit.resolve(view)
+            path = out_dir / f"{view_key(resolved, size, drift, drift_seed, render_quality)}.hdf5"
+            written.append(path)
+            if path.exists() and not overwrite:
+                check_views_file(path, fingerprint)
+                continue
+            todo.append((resolved, path))
+        n_workers = min(int(workers) or (os.cpu_count() or 1), len(todo))
+        bar = tqdm(total=frames * len(todo), desc=f"render {Path(demo_path).name}", unit="img", disable=not progress)
+        if n_workers <= 1:
             for resolved, path in todo:
-                with atomic_hdf5(path, copy_existing=False) as out:
-                    out.attrs["camvla_format"] = VIEWS_FORMAT
-                    out.attrs["view"] = json.dumps(resolved.to_dict())
-                    out.attrs["drift"] = json.dumps(asdict(drift)) if drift is not None else ""
-                    out.attrs["image_size"] = size
-                    out.attrs["render_quality"] = render_quality
-                    out.attrs["demos_fingerprint"] = fingerprint
-                    out.attrs["pivot"] = json.dumps(pivot if isinstance(pivot, str) else list(map(float, pivot)))
-                    # drift moves the camera, never its field of view: one K per file
-                    K = geometry.intrinsics_from_fovy(resolved.fovy_deg, size[1], size[0])
-                    out.create_dataset("intrinsics", data=K)
-                    for i, name in enumerate(names):
-                        demo = f["data"][name]
-                        n = int(demo.attrs["num_samples"])
-                        if drift is None:
-                            poses = [orbit.camera_pose(resolved)]
-                        else:
-                            track = drift.track(np.random.default_rng([drift_seed, i]), resolved, orbit)
-                            poses = [orbit.camera_pose(track.view_at(t)) for t in range(n)]
-                        images, T_base_cam = render_demo(adapter, demo, poses)
-                        group = out.create_group(name)
-                        group.create_dataset(
-                            "images", data=images, chunks=(1, *images.shape[1:]), compression="gzip", compression_opts=4
-                        )
-                        group.create_dataset("T_base_cam", data=T_base_cam)
-                        bar.update(n)
-            bar.close()
-        finally:
-            env.close()
+                renderer.render_file(resolved, path, bar.update)
+        else:
+            import multiprocessing as mp
+
+            shares = [todo[i::n_workers] for i in range(n_workers)]
+            ctx = mp.get_context("spawn")  # no forked GL contexts
+            with ctx.Pool(n_workers) as pool:
+                jobs = [(str(demo_path), options, [(v.to_dict(), str(p)) for v, p in share]) for share in shares]
+                for rendered in pool.imap_unordered(_render_share, [job for job in jobs]):
+                    bar.update(rendered)
+        bar.close()
     log.info("%d view files for %s in %s (%d rendered now)", len(written), demo_path, out_dir, len(todo))
     return written
+
+
+def _render_share(job) -> int:
+    """Worker: render a list of views into their files; returns the frames rendered."""
+    demo_path, options, views = job
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    frames = 0
+    with _Renderer(demo_path, **options) as renderer:
+        for view, path in views:
+            frames += renderer.render_file(View(**view), Path(path))
+    return frames
+
+
+class _Renderer:
+    """One env replaying a demo file's states from any view (a context manager: closes the env)."""
+
+    def __init__(self, demo_path, size, pivot, drift, drift_seed, render_quality):
+        from camvla_suite.envs import make_orbit
+
+        self.demo_path, self.size, self.pivot = demo_path, size, pivot
+        self.drift, self.drift_seed, self.render_quality = drift, drift_seed, render_quality
+        self.file = open_demos(demo_path)
+        self.names = sorted(demo_names(self.file), key=lambda n: int(n.split("_")[1]))
+        self.fingerprint = demos_fingerprint(self.file)
+        self.env = read_spec(self.file).make(camera="agentview", image_size=size[0], render_quality=render_quality)
+        # robosuite applies its visual settings (e.g. hides the gripper's sites) on reset, not on
+        # construction: reset once so replayed frames look exactly like live ones.
+        self.env.reset(seed=0)
+        self.adapter = self.env.unwrapped
+        self.orbit = make_orbit(self.env, pivot=pivot)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.env.close()
+        self.file.close()
+
+    def render_file(self, resolved: View, path: Path, progress=None) -> int:
+        """Render every demo from ``resolved`` into ``path`` (atomically); returns the frames."""
+        drift, pivot, frames = self.drift, self.pivot, 0
+        with atomic_hdf5(path, copy_existing=False) as out:
+            out.attrs["camvla_format"] = VIEWS_FORMAT
+            out.attrs["view"] = json.dumps(resolved.to_dict())
+            out.attrs["drift"] = json.dumps(asdict(drift)) if drift is not None else ""
+            out.attrs["image_size"] = self.size
+            out.attrs["render_quality"] = self.render_quality
+            out.attrs["demos_fingerprint"] = self.fingerprint
+            out.attrs["pivot"] = json.dumps(pivot if isinstance(pivot, str) else list(map(float, pivot)))
+            # drift moves the camera, never its field of view: one K per file
+            K = geometry.intrinsics_from_fovy(resolved.fovy_deg, self.size[1], self.size[0])
+            out.create_dataset("intrinsics", data=K)
+            for i, name in enumerate(self.names):
+                demo = self.file["data"][name]
+                n = int(demo.attrs["num_samples"])
+                if drift is None:
+                    poses = [self.orbit.camera_pose(resolved)]
+                else:
+                    track = drift.track(np.random.default_rng([self.drift_seed, i]), resolved, self.orbit)
+                    poses = [self.orbit.camera_pose(track.view_at(t)) for t in range(n)]
+                images, T_base_cam = render_demo(self.adapter, demo, poses)
+                group = out.create_group(name)
+                group.create_dataset(
+                    "images", data=images, chunks=(1, *images.shape[1:]), compression="gzip", compression_opts=4
+                )
+                group.create_dataset("T_base_cam", data=T_base_cam)
+                frames += n
+                if progress is not None:
+                    progress(n)
+        return frames
 
 
 def check_views_file(path: str | os.PathLike, fingerprint: str) -> dict:

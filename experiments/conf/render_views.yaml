@@ -8,6 +8,7 @@ drift: false            # render a drifting hand-held camera around each view in
 drift_seed: 0
 overwrite: false        # re-render views whose file exists
 progress: true
+workers: 0              # processes rendering views side by side; 0 = one per CPU core
 
 hydra:
   run:
