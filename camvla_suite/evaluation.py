@@ -78,6 +78,7 @@ class EvalConfig:
     hand_eye: str = "policy"  # policy / predicted / ground_truth / noisy (camera-frame variants only)
     noise_deg: float = 0.0  # rotation noise for hand_eye="noisy", re-sampled every step
     hand_eye_policy: str | None = None  # hand_eye="predicted" from this checkpoint's head (default: the policy's own)
+    hand_eye_refresh: str | None = None  # override the policy's: "chunk", "step" or "episode" (None: as trained)
     drift: bool = False  # a hand-held camera that drifts during each episode
     drift_amplitude_deg: float = 10.0  # azimuth drift amplitude (elevation/roll/radius scale with it)
     horizon: int | None = None  # None: the demo spec's horizon
@@ -104,6 +105,10 @@ class EvalConfig:
             raise ValueError(f"EvalConfig.noise_deg must be in [0, 180], got {self.noise_deg}")
         if self.noise_deg and self.hand_eye != "noisy":
             raise ValueError(f"EvalConfig.noise_deg={self.noise_deg} needs hand_eye='noisy', got {self.hand_eye!r}")
+        if self.hand_eye_refresh not in (None, "chunk", "step", "episode"):
+            raise ValueError(
+                f"EvalConfig.hand_eye_refresh must be None, 'chunk', 'step' or 'episode', got {self.hand_eye_refresh!r}"
+            )
         if self.horizon is not None and int(self.horizon) < 1:
             raise ValueError(f"EvalConfig.horizon must be >= 1 or None, got {self.horizon}")
         if not self.drift_amplitude_deg >= 0:
@@ -253,6 +258,8 @@ def _init_worker(policy_path: str, spec_dict: dict, cfg_dict: dict, instruction:
             torch.set_num_threads(threads)
         cfg = EvalConfig(**cfg_dict)
         policy = CamVLALite.load(policy_path).eval()
+        if cfg.hand_eye_refresh is not None:
+            policy.config = policy.config.replace(hand_eye_refresh=cfg.hand_eye_refresh)
         spec = EnvSpec(**spec_dict)
         if cfg.horizon is not None:
             spec = dataclasses.replace(spec, horizon=int(cfg.horizon))

@@ -509,6 +509,7 @@ def make_selector(cfg: DictConfig, envs, data, instructions, run_dir: Path):
                     episodes=int(cfg.select.episodes),
                     seed=int(cfg.select.seed),
                     horizon=cfg.eval.horizon,
+                    hand_eye_refresh=cfg.eval.hand_eye_refresh,
                     workers=int(cfg.eval.workers),
                     videos=0,
                     progress=False,

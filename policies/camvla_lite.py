@@ -33,7 +33,9 @@ Caveat, drifting (hand-held) cameras: the dataset labels step ``t + j`` with the
 at ``t + j``, so the chunk's later actions are meant for a camera that has moved since the pass;
 ``hand_eye_refresh="step"`` then reruns the network on every new observation for its rotation
 (``k`` times the compute), which tracks the drift, though the actions themselves still came from
-the older image.
+the older image. ``hand_eye_refresh="episode"`` keeps the rotation of the episode's *first* pass for
+the whole episode: for a static camera, the first frame shows the arm at its start pose as in every
+demo, while later frames show states the expert never visited, where the head can be worse.
 
 Example:
     >>> import numpy as np, torch
@@ -346,6 +348,7 @@ class CamVLALite(nn.Module):
         self.instruction: str | None = None
         self._queue: collections.deque[np.ndarray] = collections.deque()
         self._last_pass: dict[str, Any] | None = None
+        self._episode_pass: dict[str, Any] | None = None  # hand_eye_refresh="episode": the first pass
 
     # ------------------------------------------------------------------------------------------
     # Normalisation
@@ -579,6 +582,7 @@ class CamVLALite(nn.Module):
         """Start an episode: clear the action queue and the cached pass; optionally set the instruction."""
         self._queue.clear()
         self._last_pass = None
+        self._episode_pass = None
         if instruction is not None:
             if not isinstance(instruction, str) or not instruction:
                 raise ValueError(f"instruction must be a non-empty string, got {instruction!r}")
@@ -671,9 +675,18 @@ class CamVLALite(nn.Module):
         """
         if self.geometric_head is None:
             raise RuntimeError(f"variant {self.config.variant!r} has no geometric head (config.geometric_head=False)")
-        if self._last_pass is not None and self.config.hand_eye_refresh == "chunk":
-            return self._last_pass["R_base_cam"].copy()
-        return self._pass_for(obs)["R_base_cam"].copy()
+        return self._hand_eye_pass(obs)["R_base_cam"].copy()
+
+    def _hand_eye_pass(self, obs: Mapping[str, Any]) -> dict[str, Any]:
+        """The pass whose hand-eye applies to ``obs`` under ``config.hand_eye_refresh``."""
+        refresh = self.config.hand_eye_refresh
+        if refresh == "episode":  # the episode's first pass, kept: a static camera does not move
+            if self._episode_pass is None:
+                self._episode_pass = self._last_pass if self._last_pass is not None else self._pass_for(obs)
+            return self._episode_pass
+        if self._last_pass is not None and refresh == "chunk":
+            return self._last_pass
+        return self._pass_for(obs)
 
     def predict_T_base_cam(self, obs: Mapping[str, Any]) -> np.ndarray:
         """Predicted hand-eye ``T_base_cam`` (4, 4) float64, from the same pass as
@@ -683,10 +696,12 @@ class CamVLALite(nn.Module):
         Raises:
             RuntimeError: the policy has no geometric head.
         """
-        R = self.predict_hand_eye(obs)
+        if self.geometric_head is None:
+            raise RuntimeError(f"variant {self.config.variant!r} has no geometric head (config.geometric_head=False)")
+        chosen = self._hand_eye_pass(obs)
         T = np.eye(4)
-        T[:3, :3] = R
-        tau = self._last_pass["tau"]
+        T[:3, :3] = chosen["R_base_cam"]
+        tau = chosen["tau"]
         T[:3, 3] = tau if tau is not None else np.nan
         return T
 

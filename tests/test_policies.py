@@ -550,6 +550,18 @@ def test_predict_hand_eye_reuses_the_acting_pass():
     np.testing.assert_array_equal(stepper.predict_hand_eye(obs), R)
     assert not np.array_equal(stepper.predict_hand_eye(make_obs(1)), R)
     assert stepper_passes[0] == 2
+    # "episode" refresh: the first pass's rotation for the whole episode, new chunks included
+    keeper = CamVLALite(tiny(hand_eye_refresh="episode"))
+    keeper.load_state_dict(policy.state_dict())
+    keeper_passes = count_passes(keeper)
+    keeper.reset(instruction=INSTRUCTIONS[1])
+    keeper.select_action(obs)
+    for t in range(1, 6):  # k = 2: passes at t = 0, 2, 4
+        keeper.select_action(make_obs(t))
+        np.testing.assert_array_equal(keeper.predict_hand_eye(make_obs(t)), R)
+    assert keeper_passes[0] == 3
+    keeper.reset()
+    assert not np.array_equal(keeper.predict_hand_eye(make_obs(7)), R)  # a new episode, a new estimate
     with pytest.raises(RuntimeError, match="no geometric head"):
         CamVLALite(tiny("baseline")).predict_hand_eye(obs)
 

@@ -16,6 +16,7 @@ eval:
   seed: 1000000
   hand_eye: policy      # policy (the variant's own) / predicted / ground_truth / noisy
   noise_deg: 0.0
+  hand_eye_refresh: null  # null: as the policy was configured; chunk / step / episode (the first pass's, kept)
   drift: false
   drift_amplitude_deg: 10.0
   horizon: null
