@@ -313,7 +313,11 @@ class CamVLALite(nn.Module):
         if c.observation == "image":
             self.encoder = build_image_encoder(c.encoder, c.encoder_channels, c.coord_conv)
             channels = self.encoder.out_channels
-            self.pool = SpatialSoftmax(channels, c.num_keypoints) if c.pool == "spatial_softmax" else MeanPool(channels)
+            self.pool = (
+                SpatialSoftmax(channels, c.num_keypoints, c.keypoint_temperature, c.learn_temperature)
+                if c.pool == "spatial_softmax"
+                else MeanPool(channels)
+            )
             observation_dim = self.pool.out_dim
         else:  # the privileged state bound: normalised object state in place of the image features
             observation_dim = c.object_dim
@@ -763,6 +767,8 @@ class CamVLALite(nn.Module):
             raise ValueError(f"{path} is not a CamVLA-lite checkpoint (format {CHECKPOINT_FORMAT!r})")
         config = dict(checkpoint["config"])
         state = checkpoint["state_dict"]
+        if "keypoint_temperature" not in config:  # saved before the option: the fixed temperature 1 it had
+            config.update(keypoint_temperature=1.0, learn_temperature=False)
         if "geo_reference" not in config and "hand_eye_rotation" in state:
             # saved while the reference pose was always on (before geo_reference existed)
             identity = torch.equal(state["hand_eye_rotation"], torch.eye(3)) and not state["hand_eye_translation"].any()

@@ -115,6 +115,8 @@ class PolicyConfig:
     coord_conv: bool = True  # append pixel-coordinate channels so pooled features can tell where things are
     pool: str = "spatial_softmax"  # image features for the trunk: "spatial_softmax" keypoints or "mean"
     num_keypoints: int = 32  # spatial-softmax keypoints (the trunk gets 2 per keypoint)
+    keypoint_temperature: float = 0.1  # spatial-softmax temperature (initial value if learned); see SpatialSoftmax
+    learn_temperature: bool = True  # learn log(temperature)
     image_size: int = 84  # images are resized (bilinear, antialiased) to image_size x image_size
     crop: int = 4  # random-shift augmentation in training: replicate-pad by `crop` px, crop back; 0 = off
     # --- language and state --------------------------------------------------------------------
@@ -154,7 +156,7 @@ class PolicyConfig:
         _choice("pool", self.pool, POOLS)
         _choice("language", self.language, LANGUAGES)
         _choice("action_head", self.action_head, ACTION_HEADS)
-        for name in ("geometric_head", "geo_detach", "geo_rotation_only", "coord_conv"):
+        for name in ("geometric_head", "geo_detach", "geo_rotation_only", "coord_conv", "learn_temperature"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"PolicyConfig.{name} must be a bool, got {getattr(self, name)!r}")
         for name, minimum in (
@@ -184,6 +186,9 @@ class PolicyConfig:
                 f"PolicyConfig.encoder_channels needs >= 2 layers for small_conv, got {self.encoder_channels}"
             )
 
+        t = self.keypoint_temperature
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0:
+            raise ValueError(f"PolicyConfig.keypoint_temperature must be a finite number > 0, got {t!r}")
         if isinstance(self.lambda_ext, bool) or not isinstance(self.lambda_ext, (int, float)):
             raise ValueError(f"PolicyConfig.lambda_ext must be a number, got {self.lambda_ext!r}")
         if not math.isfinite(self.lambda_ext) or self.lambda_ext < 0:

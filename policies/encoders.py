@@ -149,21 +149,39 @@ class ResNet18Encoder(nn.Module):
 
 
 class SpatialSoftmax(nn.Module):
-    """Keypoints: a 1x1 conv to K maps, softmax over pixels, expected (x, y) of each: (B, 2K).
+    """Keypoints: a 1x1 conv to K maps, softmax over pixels of ``logits / temperature``, expected
+    (x, y) of each: (B, 2K).
+
+    The temperature matters more than it looks. With the small conv encoder (GroupNorm + ReLU
+    features, default init) the keypoint logits have a spread of ~0.2 over the pixels, so at
+    temperature 1 every attention map is nearly uniform (entropy 99.6% of the maximum at init,
+    still 93% after 4,000 training steps on Lift): the keypoints sit at the image centre whatever
+    the image shows, and a policy that can also read its proprio learns to ignore the image (the
+    base-frame baseline's keypoints varied by 0.005 across images). At 0.1 the maps start peaked
+    (entropy 68%), and a learned temperature can sharpen them further.
 
     Args:
         in_channels: feature-map width C.
         num_keypoints: K.
+        temperature: softmax temperature (its initial value when learned).
+        learn_temperature: make ``log(temperature)`` a parameter (one for all keypoints).
     """
 
-    def __init__(self, in_channels: int, num_keypoints: int):
+    def __init__(self, in_channels: int, num_keypoints: int, temperature: float = 1.0, learn_temperature: bool = False):
         super().__init__()
         self.keypoints = nn.Conv2d(in_channels, num_keypoints, 1)
         self.out_dim = 2 * num_keypoints
+        log_t = torch.tensor(math.log(temperature), dtype=torch.float32)
+        if learn_temperature:
+            self.log_temperature = nn.Parameter(log_t)
+        else:  # a constant, outside the state dict (checkpoints from before the option load unchanged)
+            self.log_temperature = float(log_t)
 
     def forward(self, fmap: torch.Tensor) -> torch.Tensor:
         """(B, C, h, w) -> (B, 2K) keypoint coordinates in [-1, 1]."""
-        logits = self.keypoints(fmap)
+        log_t = self.log_temperature
+        scale = torch.exp(-log_t) if isinstance(log_t, torch.Tensor) else math.exp(-log_t)
+        logits = self.keypoints(fmap) * scale
         b, k, h, w = logits.shape
         attention = logits.flatten(2).softmax(-1).view(b, k, h, w)
         ys = torch.linspace(-1.0, 1.0, h, device=fmap.device, dtype=fmap.dtype)

@@ -1,0 +1,180 @@
+"""The competence page of ``reports/``: the BC ladder on Lift, with intervals, seeds and paired tests.
+
+Reads every finished ``bc.py`` run under a root (``<root>/<task>_<robot>/<name>/run.json``, or a
+``seeds=[...]`` run: ``<name>/seeds.json`` over ``<name>/seed<k>/run.json``) and writes one table:
+what each run is (read from its ``run.json`` config, not its folder name), its success on the views
+it was trained on and on the unseen ones with 95% intervals (Wilson for one training; mean +- std
+over seeds and the t-interval of the mean for several), and the head's closed-loop hand-eye error.
+Pairs of runs evaluated on the same episodes get an exact McNemar test (seed k against seed k).
+
+Usage (also called by ``experiments/report.py``)::
+
+    python experiments/report_competence.py --root outputs/bc --out reports
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from camvla_suite.stats import format_rate, format_seeds, mcnemar, seed_summary
+
+
+def load_rows(root: Path) -> list[dict]:
+    """One entry per run (a seeds run counts once): its name, config and per-seed results."""
+    rows = []
+    for task_dir in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in ("hydra", "multirun")):
+        for run in sorted(p for p in task_dir.iterdir() if p.is_dir()):
+            seeds = run / "seeds.json"
+            if seeds.is_file():
+                seed_list = json.loads(seeds.read_text())["seeds"]
+                dirs = [run / f"seed{s}" for s in seed_list]
+            elif (run / "run.json").is_file():
+                dirs = [run]
+            else:
+                continue
+            infos = [json.loads((d / "run.json").read_text()) for d in dirs]
+            evals = [_results(d) for d in dirs]
+            if any(e is None for e in evals):
+                continue
+            rows.append({"group": task_dir.name, "name": run.name, "dirs": dirs, "info": infos, "results": evals})
+    return rows
+
+
+def _results(run_dir: Path) -> dict | None:
+    """The run's main evaluation: ``eval/results.json`` or, for a run evaluated again on more
+    placements, ``eval_more/results.json`` (preferred)."""
+    for name in ("eval_more", "eval"):
+        path = run_dir / name / "results.json"
+        if path.is_file():
+            return json.loads(path.read_text())
+    return None
+
+
+def describe(info: dict) -> dict:
+    """What a run is, from its resolved config."""
+    config = info["config"]
+    policy = info["policy"]
+    return {
+        "variant": policy["variant"],
+        "observation": policy.get("observation", "image"),
+        "train_views": config["data"]["train_views"] if policy.get("observation", "image") == "image" else "none",
+        "steps": config["train"]["steps"],
+        "ema": config["train"].get("ema", 0.0),
+        "temperature": f"{policy.get('keypoint_temperature', 1.0):g}"
+        + (" learned" if policy.get("learn_temperature", False) else ""),
+        "n_demos": config["data"]["n_demos"],
+    }
+
+
+def _rate_cell(results: list[dict], key: str) -> str:
+    values = [r["summary"][key] for r in results]
+    if any(v is None for v in values):
+        return "n/a"
+    if len(values) == 1:
+        return format_rate(values[0], ci=results[0]["summary"].get(f"{key}_ci95"))
+    return format_seeds(seed_summary(values))
+
+
+def _mean(values) -> float | None:
+    values = [v for v in values if v is not None]
+    return sum(values) / len(values) if values else None
+
+
+def _episodes(results: dict, seen: bool | None) -> list[dict]:
+    views = {round(v["azimuth_deg"], 6): v["seen"] for v in results["per_view"]}
+    return [e for e in results["episodes"] if seen is None or bool(views[round(e["azimuth_deg"], 6)]) == seen]
+
+
+def paired(a: dict, b: dict, seen: bool | None) -> dict | None:
+    """McNemar of run ``a`` vs run ``b`` on the episodes both ran (same view, same placement),
+    pairing seed k of one with seed k of the other; None when they share no episode."""
+    xs, ys = [], []
+    for ra, rb in zip(a["results"], b["results"], strict=False):
+        ib = {(round(e["azimuth_deg"], 6), e["seed"]): e["success"] for e in _episodes(rb, seen)}
+        for e in _episodes(ra, seen):
+            key = (round(e["azimuth_deg"], 6), e["seed"])
+            if key in ib:
+                xs.append(bool(e["success"]))
+                ys.append(bool(ib[key]))
+    return mcnemar(xs, ys) if xs else None
+
+
+def table(rows: list[dict]) -> str:
+    lines = [
+        "| run | policy | training views | steps | seeds | test views x placements | success on training views "
+        "| success on unseen views | head rot err, closed loop (deg) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        d = describe(row["info"][0])
+        s0 = row["results"][0]["summary"]
+        eps = row["results"][0]["per_view"][0]["episodes"]
+        rot = _mean(r["summary"]["rot_err_deg"] for r in row["results"])
+        lines.append(
+            f"| {row['name']} | {d['variant']} | {d['train_views']} | {d['steps']} | {len(row['results'])} | "
+            f"{s0['views']} x {eps} | {_rate_cell(row['results'], 'success_seen')} | "
+            f"{_rate_cell(row['results'], 'success_unseen')} | {'n/a' if rot is None else f'{rot:.2f}'} |"
+        )
+    return "\n".join(lines)
+
+
+def comparisons(rows: list[dict], pairs: list[tuple[str, str]]) -> str:
+    by_name = {r["name"]: r for r in rows}
+    lines = [
+        "| A | B | views | episodes | A only | B only | A | B | McNemar p |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for a, b in pairs:
+        if a not in by_name or b not in by_name:
+            continue
+        for label, seen in (("seen", True), ("unseen", False)):
+            t = paired(by_name[a], by_name[b], seen)
+            if t is None:
+                continue
+            lines.append(
+                f"| {a} | {b} | {label} | {t['n']} | {t['a_only']} | {t['b_only']} | {100 * t['rate_a']:.1f}% | "
+                f"{100 * t['rate_b']:.1f}% | {t['p_value']:.2g} |"
+            )
+    return "\n".join(lines) if len(lines) > 2 else ""
+
+
+def page(root: Path, pairs: list[tuple[str, str]] | None = None) -> str | None:
+    rows = load_rows(root)
+    if not rows:
+        return None
+    text = [
+        "# Behaviour-cloning competence on Lift",
+        "",
+        "Regenerated by `python experiments/report.py` from finished runs. One row per run; with several",
+        "training seeds a cell is mean +- std over seeds [95% t-interval of the mean], with one it is the",
+        "rate [95% Wilson interval] of its episodes (episode j of every view starts from the same",
+        "placement, so a one-seed interval over views is optimistic when success depends on the placement).",
+        "",
+        table(rows),
+        "",
+    ]
+    if pairs:
+        cmp = comparisons(rows, pairs)
+        if cmp:
+            text += ["Paired comparisons on identical episodes (seed k vs seed k; exact McNemar):", "", cmp, ""]
+    return "\n".join(text)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--root", default="outputs/bc", type=Path)
+    parser.add_argument("--out", default="reports", type=Path)
+    parser.add_argument("--pair", nargs=2, action="append", default=[], metavar=("A", "B"))
+    args = parser.parse_args(argv)
+    text = page(args.root, [tuple(p) for p in args.pair])
+    if text is None:
+        raise SystemExit(f"no finished runs under {args.root}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "competence.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
