@@ -67,7 +67,9 @@ def test_report_from_fake_runs(tmp_path):
     index = report.write_report(bc, ppo, tmp_path / "reports")
     page = index.read_text()
     # the BC table, baseline first, with the numbers of the fake runs
-    assert page.index("| baseline | none | 100.0% | 50.0% | 50.0% |") < page.index("| camvla | predicted | 75.0% |")
+    # (4 episodes per view: 20/20 seen, 16/32 unseen, pooled Wilson intervals)
+    baseline_row = "| baseline | none | 100.0% [83.9, 100.0] | 50.0% [33.6, 66.4] | 50.0% |"
+    assert page.index(baseline_row) < page.index("| camvla | predicted | 75.0% [")
     # Table 5: the baseline drops by half inside every interval, CamVLA not at all
     assert "| [-90, -45] | 100.0 | 50.0 | 50.0 | 75.0 | 75.0 | 0.0 |" in page
     assert "| camera_bc | camera | 50.0% / 50.0% | n/a | 75.0% / 75.0% | 1024 |" in page

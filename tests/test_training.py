@@ -96,6 +96,7 @@ def config(tmp_path, **overrides) -> TrainConfig:
         "grad_clip": 1.0,
         "seed": 7,
         "device": "cpu",
+        "precision": "fp32",  # exactness tests (resume, DDP) compare to float rounding
         "checkpoint_every": 10,
         "log_every": 5,
         "out_dir": str(tmp_path / "run"),
