@@ -200,6 +200,7 @@ def build_datasets(cfg: DictConfig, data: list[tuple[Path, list[Path]]]):
                 split=split,
                 in_memory=cfg.data.in_memory,
                 images=cfg.policy.observation == "image",
+                object_state=cfg.policy.observation == "state" or cfg.policy.aux_object > 0,
             )
             for path, views in data
         ]
@@ -414,7 +415,7 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
         policy_cfg, train_metrics = reuse_weights(source, policy_dict, run_dir / "train")
     else:
         train_ds, valid_ds, instructions, object_dim = build_datasets(cfg, data)
-        extra = {"object_dim": object_dim} if policy_dict.get("observation") == "state" else {}
+        extra = {"object_dim": object_dim} if object_dim else {}
         policy_cfg = PolicyConfig(**{**policy_dict, **extra, "instructions": tuple(dict.fromkeys(instructions))})
         policy = CamVLALite(policy_cfg)
         train_cfg = TrainConfig(

@@ -340,9 +340,12 @@ class CamVLALite(nn.Module):
         self.register_buffer("action_std", torch.ones(ACTION_DIM))
         self.register_buffer("proprio_mean", torch.zeros(c.proprio_dim))
         self.register_buffer("proprio_std", torch.ones(c.proprio_dim))
-        if c.observation == "state":
+        if self.reads_object_state:
             self.register_buffer("object_mean", torch.zeros(c.object_dim))
             self.register_buffer("object_std", torch.ones(c.object_dim))
+        # Auxiliary supervision (beyond the paper): the normalised object state regressed from the
+        # pooled image features alone, so that the image pathway must localise the objects.
+        self.object_head = mlp(observation_dim, [256], c.object_dim) if c.aux_object > 0 else None
         # With geo_reference="mean" the geometric head predicts T_base_cam relative to this
         # reference pose (the training labels' mean, set with the normalisation): R = R_ref exp(omega),
         # tau = t_ref + d_tau, keeping residual angles away from 180 deg where axis-angle folds.
@@ -387,10 +390,16 @@ class CamVLALite(nn.Module):
         for name, value in values.items():  # all checked first: a bad proprio entry leaves the action stats alone
             getattr(self, name).copy_(value)
 
+    @property
+    def reads_object_state(self) -> bool:
+        """Whether training batches need ``object``: the state policy's input or the auxiliary target."""
+        return self.config.observation == "state" or self.config.aux_object > 0
+
     def _normalized_inputs(self) -> list[tuple[str, int]]:
-        """(key, width) of every normalised quantity: action, proprio and, for the state policy, object."""
+        """(key, width) of every normalised quantity: action, proprio and, for the state policy or
+        the auxiliary object loss, object."""
         keys = [("action", ACTION_DIM), ("proprio", self.config.proprio_dim)]
-        return keys + [("object", self.config.object_dim)] if self.config.observation == "state" else keys
+        return keys + [("object", self.config.object_dim)] if self.reads_object_state else keys
 
     def normalization(self) -> dict[str, dict[str, np.ndarray]]:
         """The current stats, in :meth:`set_normalization`'s format."""
@@ -477,8 +486,11 @@ class CamVLALite(nn.Module):
         fused = fused.float()
         tau = None if tau is None else tau.float()
         omega = None if omega is None else omega.float()
+        object_pred = None
+        if self.object_head is not None:
+            object_pred = self.object_head(observation).float()
         # omega: the residual rotation about the reference, R_base_cam = R_ref exp(omega)
-        return {"fused": fused, "tau": tau, "omega": omega}
+        return {"fused": fused, "tau": tau, "omega": omega, "object": object_pred}
 
     def _absolute_rotation(self, omega_residual: torch.Tensor) -> torch.Tensor:
         """``R_ref exp(omega)`` in omega's dtype (just ``exp(omega)`` with the identity reference)."""
@@ -510,6 +522,10 @@ class CamVLALite(nn.Module):
         if self.geometric_head is not None:
             terms.update(self._hand_eye_terms(out["tau"], out["omega"], batch))
             terms["loss"] = terms["loss_act"] + self.config.lambda_ext * terms["loss_ext"]
+        if out["object"] is not None:
+            target = self._object_features(batch, b)
+            terms["loss_obj"] = ((out["object"] - target) ** 2).mean()
+            terms["loss"] = terms["loss"] + self.config.aux_object * terms["loss_obj"]
         return terms
 
     def _hand_eye_terms(
@@ -722,6 +738,7 @@ class CamVLALite(nn.Module):
             "trunk": self.trunk,
             "action_head": self.action_head,
             "geometric_head": self.geometric_head,
+            "object_head": self.object_head,
         }
         counts = {k: sum(p.numel() for p in m.parameters()) if m is not None else 0 for k, m in parts.items()}
         counts["total"] = sum(p.numel() for p in self.parameters())

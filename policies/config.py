@@ -108,7 +108,8 @@ class PolicyConfig:
     lambda_ext: float = 0.1  # weight of L_ext in L = L_act + lambda * L_ext (paper: 0.1)
     # --- observation -----------------------------------------------------------------------------
     observation: str = "image"  # "image" (RGB + proprio) or "state" (privileged: proprio + obs["object"], no image)
-    object_dim: int = 0  # length of obs["object"] for observation="state" (set from the data)
+    object_dim: int = 0  # length of obs["object"] for observation="state" or aux_object > 0 (set from the data)
+    aux_object: float = 0.0  # weight of an auxiliary loss: regress the object state from the image features
     # --- image ---------------------------------------------------------------------------------
     encoder: str = "small_conv"  # image encoder: "small_conv" (fast on CPU) or "resnet18" (random init)
     encoder_channels: tuple[int, ...] = (32, 64, 64, 128)  # small_conv widths; the first two convs stride 2
@@ -189,10 +190,15 @@ class PolicyConfig:
         t = self.keypoint_temperature
         if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t <= 0:
             raise ValueError(f"PolicyConfig.keypoint_temperature must be a finite number > 0, got {t!r}")
-        if isinstance(self.lambda_ext, bool) or not isinstance(self.lambda_ext, (int, float)):
-            raise ValueError(f"PolicyConfig.lambda_ext must be a number, got {self.lambda_ext!r}")
-        if not math.isfinite(self.lambda_ext) or self.lambda_ext < 0:
-            raise ValueError(f"PolicyConfig.lambda_ext must be finite and >= 0, got {self.lambda_ext!r}")
+        for name in ("lambda_ext", "aux_object"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"PolicyConfig.{name} must be a finite number >= 0, got {value!r}")
+        if self.aux_object > 0 and (self.observation != "image" or self.object_dim < 1):
+            raise ValueError(
+                f"PolicyConfig.aux_object={self.aux_object} regresses the object state from the image: it needs "
+                f"observation='image' and object_dim >= 1, got {self.observation!r} and {self.object_dim}"
+            )
         if self.crop >= self.image_size // 2:
             raise ValueError(f"PolicyConfig.crop={self.crop} must be < image_size // 2 = {self.image_size // 2}")
         if self.n_action_steps > self.chunk:

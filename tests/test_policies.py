@@ -658,3 +658,22 @@ def test_state_policy_round_trips_through_a_checkpoint(tmp_path):
     assert loaded.config == policy.config and torch.equal(loaded.object_mean, policy.object_mean)
     batch = random_batch()
     torch.testing.assert_close(loaded.predict(batch)["action"], policy.eval().predict(batch)["action"])
+
+
+def test_auxiliary_object_loss_trains_the_image_pathway_only_in_training():
+    """aux_object > 0: the object state is regressed from the pooled image features (a training
+    signal); acting needs no object state."""
+    torch.manual_seed(0)
+    policy = CamVLALite(tiny("baseline", object_dim=5, aux_object=0.5))
+    batch = random_batch()
+    loss, metrics = policy(batch)
+    assert metrics["train/loss"] == pytest.approx(metrics["train/loss_act"] + 0.5 * metrics["train/loss_obj"], rel=1e-5)
+    loss.backward()
+    assert policy.encoder.net[0].weight.grad.abs().sum() > 0 and policy.object_head[0].weight.grad is not None
+    with pytest.raises(KeyError, match="object"):
+        policy({k: v for k, v in batch.items() if k != "object"})
+    policy.eval().reset(instruction=INSTRUCTIONS[0])
+    action = policy.select_action({"image": np.zeros((24, 24, 3), np.uint8), "proprio": np.zeros(8, np.float32)})
+    assert action.shape == (7,)
+    with pytest.raises(ValueError, match="aux_object=0.5 regresses the object state"):
+        PolicyConfig.baseline(aux_object=0.5)
