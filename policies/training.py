@@ -70,6 +70,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset, Sampler, Subset
 from tqdm.auto import tqdm
 
+from camvla_suite.data.dataset import collate
 from policies.camvla_lite import CamVLALite, atomic_torch_save, compute_normalization
 from policies.precision import PRECISIONS, autocast, resolve_precision
 
@@ -658,6 +659,7 @@ def train(
         ),
         num_workers=cfg.num_workers,
         pin_memory=pin,
+        collate_fn=collate,  # DemoDataset gathers whole batches at once (__getitems__)
         generator=torch.Generator().manual_seed(cfg.seed + ranks.rank),  # worker seeds
         persistent_workers=False,
     )
@@ -669,6 +671,7 @@ def train(
             valid_dataset,
             batch_size=cfg.batch_size // ranks.world_size,
             shuffle=False,
+            collate_fn=collate,
             num_workers=cfg.num_workers,
             pin_memory=pin,
         )

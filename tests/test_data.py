@@ -167,6 +167,32 @@ def test_state_dataset_needs_no_views_and_matches_the_image_one(lift_demos):
         DemoDataset(path, images=False, action_frame="camera")
 
 
+@pytest.mark.parametrize("action_frame, state_frame", [("base", "base"), ("camera", "base"), ("camera", "camera")])
+def test_batched_gather_equals_collated_samples(lift_demos, action_frame, state_frame):
+    """DemoDataset.batch (what the DataLoader gets through __getitems__) equals the samples one by
+    one, collated: padding at a demo's end, camera-frame labels and proprio included."""
+    from torch.utils.data import DataLoader, default_collate
+
+    from camvla_suite.data.dataset import collate
+
+    path, _ = lift_demos
+    ds = DemoDataset(path, chunk=10, action_frame=action_frame, state_frame=state_frame, split="all", object_state=True)
+    last = max(i for i, (v, name, t) in enumerate(ds._index) if v == 1 and name == "demo_1")
+    indices = [0, last, 7, len(ds) - 1, last - 3]
+    one_by_one, batched = default_collate([ds[i] for i in indices]), ds.batch(indices)
+    assert set(one_by_one) == set(batched)
+    for key, value in one_by_one.items():
+        if isinstance(value, torch.Tensor):
+            assert value.dtype == batched[key].dtype, key
+            torch.testing.assert_close(batched[key], value, rtol=0, atol=1e-6, msg=key)
+        else:
+            assert list(value) == list(batched[key]), key
+    loader = DataLoader(ds, batch_size=4, collate_fn=collate)
+    assert next(iter(loader))["image"].shape == (4, 3, 64, 64)
+    lazy = DemoDataset(path, chunk=10, split="all", in_memory=False)
+    assert isinstance(lazy.__getitems__([0, 1]), list)  # images read per sample from the files
+
+
 def test_lazy_matches_in_memory_and_loads_in_workers(lift_demos):
     path, _ = lift_demos
     eager, lazy = DemoDataset(path, split="all"), DemoDataset(path, split="all", in_memory=False)

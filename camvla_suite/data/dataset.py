@@ -124,14 +124,24 @@ class DemoDataset(Dataset):
             if not names:
                 raise ValueError(f"{self.demo_path} has no demos in split {split!r}")
             self.demos = names
-            self._actions = {n: f["data"][n]["actions"][()].astype(np.float64) for n in names}
-            self._proprio = {n: f["data"][n]["obs"]["proprio"][()].astype(np.float64) for n in names}
+            # Every per-step array is stored flat (all demos end to end); the per-demo dicts are
+            # views into it, and batches are gathered from it in one indexing operation.
+            lengths = [int(f["data"][n].attrs["num_samples"]) for n in names]
+            self._offset = dict(zip(names, np.cumsum([0, *lengths[:-1]]).tolist(), strict=True))
+            self._length = dict(zip(names, lengths, strict=True))
+            self._flat_actions = np.concatenate([f["data"][n]["actions"][()] for n in names]).astype(np.float64)
+            self._flat_proprio = np.concatenate([f["data"][n]["obs"]["proprio"][()] for n in names]).astype(np.float64)
+            self._actions = self._per_demo(self._flat_actions)
+            self._proprio = self._per_demo(self._flat_proprio)
             self.object_state = bool(object_state) or not images
             self._object = {}
             if self.object_state:
                 if "object" not in f["data"][names[0]]["obs"]:
                     raise ValueError(f"{self.demo_path} stores no obs/object: the state policy needs the object state")
-                self._object = {n: f["data"][n]["obs"]["object"][()].astype(np.float32) for n in names}
+                self._flat_object = np.concatenate([f["data"][n]["obs"]["object"][()] for n in names]).astype(
+                    np.float32
+                )
+                self._object = self._per_demo(self._flat_object)
         self.images = bool(images)
         if not self.images:
             if action_frame != "base" or state_frame != "base":
@@ -145,19 +155,30 @@ class DemoDataset(Dataset):
             return
         self.view_files = self._find_views(views, fingerprint, azimuths, drift)
         self.views: list[dict[str, Any]] = []
-        self._T_base_cam: list[dict[str, np.ndarray]] = []
-        self._images: list[dict[str, np.ndarray]] | None = [] if self.in_memory else None
         sizes = set()
         for path in self.view_files:
             with h5py.File(path, "r") as vf:
                 self.views.append(json.loads(vf.attrs["view"]))
                 sizes.add(tuple(int(s) for s in vf.attrs["image_size"]))
-                self._T_base_cam.append({n: vf[n]["T_base_cam"][()] for n in names})
-                if self._images is not None:
-                    self._images.append({n: vf[n]["images"][()] for n in names})
         if len(sizes) > 1:
             raise ValueError(f"view files have different image sizes {sorted(sizes)}; pass views of one size")
         self.image_size = sizes.pop()
+        total = len(self._flat_actions)
+        self._flat_T = np.empty((len(self.view_files), total, 4, 4))
+        self._flat_images = (
+            np.empty((len(self.view_files), total, *self.image_size, 3), np.uint8) if self.in_memory else None
+        )
+        for v, path in enumerate(self.view_files):
+            with h5py.File(path, "r") as vf:
+                for n in names:
+                    rows = slice(self._offset[n], self._offset[n] + self._length[n])
+                    self._flat_T[v, rows] = vf[n]["T_base_cam"][()]
+                    if self._flat_images is not None:
+                        vf[n]["images"].read_direct(self._flat_images[v], dest_sel=np.s_[rows])
+        self._T_base_cam = [self._per_demo(self._flat_T[v]) for v in range(len(self.view_files))]
+        self._images = None
+        if self._flat_images is not None:
+            self._images = [self._per_demo(self._flat_images[v]) for v in range(len(self.view_files))]
         self._index = [
             (v, n, t) for v in range(len(self.view_files)) for n in names for t in range(len(self._actions[n]))
         ]
@@ -181,6 +202,10 @@ class DemoDataset(Dataset):
                 "run experiments/render_views.py first"
             )
         return [path for _, path in sorted(chosen)]
+
+    def _per_demo(self, flat: np.ndarray) -> dict[str, np.ndarray]:
+        """Per-demo views (no copies) of a flat per-step array."""
+        return {n: flat[self._offset[n] : self._offset[n] + self._length[n]] for n in self.demos}
 
     @property
     def object_dim(self) -> int:
@@ -244,6 +269,59 @@ class DemoDataset(Dataset):
     def __getitem__(self, index: int) -> dict[str, Any]:
         sample = self.sample(index)
         return {k: torch.from_numpy(x) if isinstance(x, np.ndarray) else x for k, x in sample.items()}
+
+    def __getitems__(self, indices: Sequence[int]) -> dict[str, Any] | list[dict[str, Any]]:
+        """A whole batch at once (torch's ``DataLoader`` calls this with a batch's indices): with the
+        images in memory, one gather per array instead of a Python loop over samples, already
+        collated (:func:`collate` passes it through); otherwise the samples, one by one."""
+        if self.images and self._flat_images is None:
+            return [self[int(i)] for i in indices]
+        return self.batch(indices)
+
+    def batch(self, indices: Sequence[int]) -> dict[str, Any]:
+        """The collated batch of ``indices``: equal to ``default_collate([self[i] for i in indices])``
+        (tested), computed with vectorised gathers (images must be in memory)."""
+        if self.images and self._flat_images is None:
+            raise ValueError("DemoDataset.batch needs the images in memory (in_memory=True)")
+        if not hasattr(self, "_flat_index"):
+            flat = [(v or 0, self._offset[n] + t, self._offset[n] + self._length[n]) for v, n, t in self._index]
+            self._flat_index = np.asarray(flat, dtype=np.int64).reshape(-1, 3)
+        rows = self._flat_index[np.asarray(indices, dtype=np.int64)]
+        v, frame, end = rows[:, 0], rows[:, 1], rows[:, 2]
+        steps = frame[:, None] + np.arange(self.chunk)
+        is_pad = steps >= end[:, None]
+        steps = np.minimum(steps, end[:, None] - 1)
+        action = self._flat_actions[steps]
+        proprio = self._flat_proprio[frame]
+        out: dict[str, Any] = {}
+        if self.images:
+            T = self._flat_T[v, frame]
+            if self.action_frame == "camera":
+                action = geometry.base_to_camera_action(self._flat_T[v[:, None], steps][..., :3, :3], action)
+            if self.state_frame == "camera":
+                proprio = camera_frame_proprio(proprio, T)
+            out["image"] = torch.from_numpy(np.ascontiguousarray(self._flat_images[v, frame].transpose(0, 3, 1, 2)))
+        out["proprio"] = torch.from_numpy(proprio.astype(np.float32))
+        out["action"] = torch.from_numpy(action.astype(np.float32))
+        out["action_is_pad"] = torch.from_numpy(is_pad)
+        if self.images:
+            out["tau"] = torch.from_numpy(T[:, :3, 3].astype(np.float32))
+            out["omega"] = torch.from_numpy(geometry.matrix_to_axis_angle(T[:, :3, :3]).astype(np.float32))
+            out["T_base_cam"] = torch.from_numpy(T.astype(np.float32))
+        out["instruction"] = [self.instruction] * len(rows)
+        if self.images:
+            out["view_id"] = torch.from_numpy(v.copy())
+            out["azimuth_deg"] = torch.tensor([float(self.views[i]["azimuth_deg"]) for i in v], dtype=torch.float64)
+        if self.object_state:
+            out["object"] = torch.from_numpy(self._flat_object[frame])
+        return out
+
+
+def collate(batch: Any) -> Any:
+    """``default_collate``, passing through a batch that :meth:`DemoDataset.__getitems__` collated."""
+    if isinstance(batch, dict):
+        return batch
+    return torch.utils.data.default_collate(batch)
 
     def __getstate__(self):
         state = self.__dict__.copy()
