@@ -1,4 +1,4 @@
-# python experiments/bc.py env=Lift                      (the default run: ~30 min on a 2-core CPU)
+# python experiments/bc.py env=Lift                      (the default run: ~35 min on a 2-core CPU)
 # python experiments/bc.py env=Lift policy=baseline
 # python experiments/bc.py env=Lift policy.hand_eye=ground_truth     (CamVLA-dagger)
 # python experiments/bc.py env=Lift policy.state_frame=camera        (CamVLA-star)
@@ -33,22 +33,22 @@ data:
   in_memory: true       # load every image into RAM (13 views x 100 demos at 84 px ~ 1.2 GB)
 
 train:
-  steps: 3000
+  steps: 12000          # ~22 min on 2 cores in bf16; the image pathway needs them (see reports/competence.md)
   batch_size: 64        # global batch (split over DDP processes)
   lr: 3.0e-4
   weight_decay: 1.0e-4
   warmup_steps: 200
   grad_clip: 1.0
-  checkpoint_every: 500
+  checkpoint_every: 1000
   log_every: 50
-  eval_every: 500       # validation loss on the held-out demos
+  eval_every: 1000      # validation loss on the held-out demos
   num_workers: 0
   ema: 0.0              # EMA decay of the weights (0 = off); the saved policy is the average
-  select_every: 0       # steps between snapshots scored by rollouts on the training views (0 = keep the last weights)
+  select_every: 2000    # steps between snapshots scored by rollouts on the training views (0 = keep the last weights)
   precision: auto       # auto: bf16 autocast on a CPU with AMX (or a bf16 GPU), else fp32; or fp32 / bf16
 
 select:                 # checkpoint selection (train.select_every > 0): never on the test views or placements
-  episodes: 2           # per training view
+  episodes: 3           # per training view (13 views: 39 rollouts per snapshot)
   seed: 2000000         # episode j resets with seed + j: disjoint from the demos' and eval.seed's placements
 
 eval:
@@ -67,7 +67,8 @@ eval:
 
 debug_sizes:            # applied on top when debug=true
   data: {n_demos: 3, train_views: train45, path: "data/debug_${env.task}_${env.robot}_n3.hdf5"}
-  train: {steps: 6, batch_size: 8, warmup_steps: 2, checkpoint_every: 3, log_every: 2, eval_every: 3}
+  train: {steps: 6, batch_size: 8, warmup_steps: 2, checkpoint_every: 3, log_every: 2, eval_every: 3, select_every: 3}
+  select: {episodes: 1}
   eval: {views: [0.0, 10.0, 45.0], episodes: 1, horizon: 10, videos: 1}
   out_root: outputs/bc_debug
 
