@@ -24,7 +24,8 @@ frame (:class:`wrappers.CameraFrameProprio`). ``drift=True`` moves the camera du
 (:class:`camvla_suite.views.DriftingCamera`).
 
 Episode ``j`` of every view resets with the same seed ``seed + j`` (disjoint from the demo seeds),
-so views are compared on the same initial object placements.
+so views are compared on the same initial object placements (``placements="distinct"`` gives every
+rollout its own placement instead, for checkpoint selection).
 
 Example (a tiny run; see ``experiments/evaluate.py`` for the CLI):
     >>> cfg = EvalConfig(views="test", episodes=2, workers=1)
@@ -75,6 +76,10 @@ class EvalConfig:
     seen_azimuths: Sequence[float] | None = None  # ... or these training azimuths (instead of the interval)
     episodes: int = 10  # episodes per view
     seed: int = EVAL_SEED  # episode j of every view resets with seed + j
+    # "shared": episode j starts from the same placement on every view (views compare on the same
+    # placements); "distinct": view i's episode j uses seed + i * episodes + j, every rollout its own
+    # placement (checkpoint selection: a few episodes per view then cover many placements)
+    placements: str = "shared"
     hand_eye: str = "policy"  # policy / predicted / ground_truth / noisy (camera-frame variants only)
     noise_deg: float = 0.0  # rotation noise for hand_eye="noisy", re-sampled every step
     hand_eye_policy: str | None = None  # hand_eye="predicted" from this checkpoint's head (default: the policy's own)
@@ -105,6 +110,8 @@ class EvalConfig:
             raise ValueError(f"EvalConfig.noise_deg must be in [0, 180], got {self.noise_deg}")
         if self.noise_deg and self.hand_eye != "noisy":
             raise ValueError(f"EvalConfig.noise_deg={self.noise_deg} needs hand_eye='noisy', got {self.hand_eye!r}")
+        if self.placements not in ("shared", "distinct"):
+            raise ValueError(f"EvalConfig.placements must be 'shared' or 'distinct', got {self.placements!r}")
         if self.hand_eye_refresh not in (None, "chunk", "step", "episode"):
             raise ValueError(
                 f"EvalConfig.hand_eye_refresh must be None, 'chunk', 'step' or 'episode', got {self.hand_eye_refresh!r}"
@@ -336,7 +343,7 @@ def _run_episode(job: tuple[int, int, str | None]) -> dict[str, Any]:
     if "error" in w:
         raise RuntimeError(f"evaluation worker failed to start: {w['error']!r}") from w["error"]
     env, policy, cfg = w["env"], w["policy"], w["cfg"]
-    seed = int(cfg.seed) + episode
+    seed = int(cfg.seed) + episode + (view_index * int(cfg.episodes) if cfg.placements == "distinct" else 0)
     start = time.perf_counter()
     obs, info = env.reset(seed=seed, options={"view_index": view_index})
     policy.reset(w["instruction"])

@@ -486,7 +486,8 @@ def make_selector(cfg: DictConfig, envs, data, instructions, run_dir: Path):
     from camvla_suite.data.demos import open_demos, read_spec
     from camvla_suite.evaluation import EvalConfig, evaluate
 
-    if abs(int(cfg.select.seed) - int(cfg.eval.seed)) < max(int(cfg.eval.episodes), int(cfg.select.episodes)):
+    n_select = len(train_azimuths(cfg)) * int(cfg.select.episodes)  # distinct placements: one per rollout
+    if abs(int(cfg.select.seed) - int(cfg.eval.seed)) < max(int(cfg.eval.episodes), n_select):
         raise ValueError(
             f"select.seed={cfg.select.seed} overlaps the test placements (eval.seed={cfg.eval.seed}, "
             f"{cfg.eval.episodes} episodes): checkpoints must be chosen on other placements"
@@ -509,6 +510,7 @@ def make_selector(cfg: DictConfig, envs, data, instructions, run_dir: Path):
                     seen_azimuths=azimuths,
                     episodes=int(cfg.select.episodes),
                     seed=int(cfg.select.seed),
+                    placements="distinct",  # 13 views x 3 episodes: 39 placements, not 3
                     horizon=cfg.eval.horizon,
                     hand_eye_refresh=cfg.eval.hand_eye_refresh,
                     workers=int(cfg.eval.workers),

@@ -73,7 +73,10 @@ def _rate_cell(results: list[dict], key: str) -> str:
     if any(v is None for v in values):
         return "n/a"
     if len(values) == 1:
-        return format_rate(values[0], ci=results[0]["summary"].get(f"{key}_ci95"))
+        seen = {"success_seen": True, "success_unseen": False, "success_all": None}[key]
+        episodes = _episodes(results[0], seen)  # the pooled episodes' Wilson interval
+        wins = sum(bool(e["success"]) for e in episodes)
+        return f"{format_rate(wins / len(episodes), len(episodes))} ({wins}/{len(episodes)})"
     return format_seeds(seed_summary(values))
 
 
@@ -103,17 +106,20 @@ def paired(a: dict, b: dict, seen: bool | None) -> dict | None:
 
 def table(rows: list[dict]) -> str:
     lines = [
-        "| run | policy | training views | steps | seeds | test views x placements | success on training views "
-        "| success on unseen views | head rot err, closed loop (deg) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| run | policy | training views | keypoint temperature | steps (chosen) | seeds | test views x placements "
+        "| success on training views | success on unseen views | head rot err, closed loop (deg) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         d = describe(row["info"][0])
         s0 = row["results"][0]["summary"]
         eps = row["results"][0]["per_view"][0]["episodes"]
         rot = _mean(r["summary"]["rot_err_deg"] for r in row["results"])
+        chosen = [i["train"].get("selected_step") for i in row["info"]]
+        steps = f"{d['steps']} ({', '.join(str(c) for c in chosen)})" if all(chosen) else str(d["steps"])
         lines.append(
-            f"| {row['name']} | {d['variant']} | {d['train_views']} | {d['steps']} | {len(row['results'])} | "
+            f"| {row['name']} | {d['variant']} | {d['train_views']} | "
+            f"{d['temperature'] if d['observation'] == 'image' else 'n/a'} | {steps} | {len(row['results'])} | "
             f"{s0['views']} x {eps} | {_rate_cell(row['results'], 'success_seen')} | "
             f"{_rate_cell(row['results'], 'success_unseen')} | {'n/a' if rot is None else f'{rot:.2f}'} |"
         )

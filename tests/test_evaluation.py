@@ -120,6 +120,16 @@ def test_evaluate_in_two_workers_writes_every_artifact(saved, tmp_path):
 
 
 @pytest.mark.robosuite
+def test_distinct_placements_give_every_rollout_its_own_seed(saved):
+    """placements="distinct" (checkpoint selection): view i's episode j resets with seed + i * episodes + j."""
+    cfg = EvalConfig(views=[0, 15], episodes=2, horizon=2, workers=1, progress=False, placements="distinct")
+    res = evaluate(saved["baseline"], EnvSpec("Lift", horizon=150), cfg)
+    assert [e["seed"] for e in res["episodes"]] == [cfg.seed + k for k in range(4)]
+    with pytest.raises(ValueError, match="placements must be"):
+        EvalConfig(placements="random")
+
+
+@pytest.mark.robosuite
 def test_worker_that_cannot_start_fails_the_evaluation(saved, tmp_path):
     cfg = EvalConfig(views=[0], episodes=2, horizon=2, workers=2, hand_eye="noisy", noise_deg=5.0, progress=False)
     with pytest.raises(RuntimeError, match="needs a camera-frame policy"):
