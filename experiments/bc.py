@@ -403,7 +403,10 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
         source = Path(json.loads((run_dir / "train" / "reused.json").read_text())["from"])
     elif (
         cfg.reuse_training
-        and cfg.policy.observation == "image"  # the state bound trains in minutes: never reused
+        # the object-state width comes from the data: runs that need it (the state bound, the
+        # auxiliary object loss) are never reused
+        and cfg.policy.observation == "image"
+        and not cfg.policy.aux_object
         and not resume
         and not (run_dir / "train" / POLICY_NAME).is_file()
     ):
