@@ -95,7 +95,7 @@ class PolicyConfig:
     action_frame: str = "camera"  # frame of the predicted delta actions: "base" or "camera"
     state_frame: str = "base"  # frame of obs["proprio"] the policy is trained on: "base" or "camera"
     hand_eye: str = "predicted"  # rotation that composes camera actions: "predicted", "ground_truth", "none"
-    hand_eye_refresh: str = "chunk"  # hand-eye between passes: "chunk" (reuse), "step" (rerun), "episode" (first)
+    hand_eye_refresh: str = "episode"  # hand-eye between passes: "chunk" (reuse), "step" (rerun), "episode" (first)
     # --- geometric head (paper section 3.3 and supplement) ---------------------------------------
     geometric_head: bool = True  # regress T_base_cam (tau, omega) from the image; required for "predicted"
     geo_features: str = "encoder"  # head input: mean-pooled image-encoder features, or the "fused" trunk output

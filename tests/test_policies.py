@@ -519,7 +519,7 @@ def test_select_action_runs_network_once_per_k_steps():
 
 
 def test_predict_hand_eye_reuses_the_acting_pass():
-    policy = CamVLALite(tiny(chunk=4, n_action_steps=2))
+    policy = CamVLALite(tiny(chunk=4, n_action_steps=2, hand_eye_refresh="chunk"))
     passes = count_passes(policy)
     policy.reset(instruction=INSTRUCTIONS[1])
     obs = make_obs(0)

@@ -7,6 +7,7 @@ skip_done: true
 out_root: outputs/ablations/drift
 eval:
   drift: true
+  hand_eye_refresh: chunk   # the camera moves: re-predict every chunk, not once per episode
   episodes: 5
   videos: 2
 hydra:

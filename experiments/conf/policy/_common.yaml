@@ -34,4 +34,7 @@ geo_reference: identity
 geo_hidden: 1024
 geo_layers: 3
 lambda_ext: 0.1
-hand_eye_refresh: chunk
+# episode: the hand-eye of the episode's first pass, kept (static cameras; the first frame shows the arm
+# at its start pose, as in every demo): closed-loop error 4.9 -> 2.2 deg on seen views, success unchanged
+# (McNemar p = 0.63). chunk: re-predicted every chunk (the paper's; needed for a moving camera)
+hand_eye_refresh: episode
