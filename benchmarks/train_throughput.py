@@ -7,7 +7,9 @@
    (:mod:`policies.precision`) alternate over ``--rounds`` rounds; medians and their ratio.
    A bf16 step's loss is checked against fp32's on the same batch and weights.
 2. Evaluation rollouts: closed-loop env steps/s (Lift, the env stack of the evaluation harness,
-   the policy acting, chunks of 5) with the policy in fp32 and under the chosen precision.
+   the policy acting, chunks of 5) with the policy in fp32 and under the chosen precision. The
+   harness acts in fp32: one observation at a time, bf16's casts cost more than they save (measured
+   0.71x here), and physics dominates a step anyway.
 
 Usage:
     python benchmarks/train_throughput.py                    # about 3 minutes on 2 cores
@@ -185,7 +187,7 @@ def main(argv=None) -> dict:
     )
     print(
         f"evaluation rollouts (Lift, env + policy): fp32 {med_roll['fp32']:.1f} env steps/s, {chosen} "
-        f"{med_roll[chosen]:.1f}: {result['rollout_ratio']:.2f}x"
+        f"{med_roll[chosen]:.1f}: {result['rollout_ratio']:.2f}x (evaluation acts in fp32)"
     )
     if result["loss_agreement"]:
         print(f"loss on one batch: {result['loss_agreement']}")
