@@ -39,6 +39,13 @@ def load_rows(root: Path) -> list[dict]:
             if any(e is None for e in evals):
                 continue
             rows.append({"group": task_dir.name, "name": run.name, "dirs": dirs, "info": infos, "results": evals})
+            if len(dirs) == 1:  # further evaluations of a one-seed run: eval_<what>/ (e.g. eval_last)
+                for extra in sorted(run.glob("eval_*/results.json")):
+                    if extra.parent.name == "eval_more":
+                        continue
+                    results = json.loads(extra.read_text())
+                    name = f"{run.name} ({extra.parent.name[5:]})"
+                    rows.append({**rows[-1], "name": name, "results": [results], "extra": extra.parent.name})
     return rows
 
 
@@ -117,6 +124,8 @@ def table(rows: list[dict]) -> str:
         rot = _mean(r["summary"]["rot_err_deg"] for r in row["results"])
         chosen = [i["train"].get("selected_step") for i in row["info"]]
         steps = f"{d['steps']} ({', '.join(str(c) for c in chosen)})" if all(chosen) else str(d["steps"])
+        if row.get("extra") == "eval_last":
+            steps = f"{d['steps']} (last)"
         lines.append(
             f"| {row['name']} | {d['variant']} | {d['train_views']} | "
             f"{d['temperature'] if d['observation'] == 'image' else 'n/a'} | {steps} | {len(row['results'])} | "
