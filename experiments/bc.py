@@ -264,7 +264,6 @@ def main(cfg: DictConfig) -> dict:
     seeds = check_seeds(cfg.seeds)
     if run_dir.exists() and cfg.overwrite:
         shutil.rmtree(run_dir)
-    runs = []
     for seed in seeds:  # one run per training seed; a finished seed is kept, an interrupted one resumed
         seed_dir = run_dir / f"seed{seed}"
         seed_cfg = cfg.copy()
@@ -273,7 +272,7 @@ def main(cfg: DictConfig) -> dict:
         OmegaConf.update(seed_cfg, "overwrite", False)
         OmegaConf.update(seed_cfg, "resume", seed_dir.exists() and not (seed_dir / "run.json").is_file())
         log.info("seed %d of %s: %s", seed, list(seeds), seed_dir)
-        runs.append(run_one(seed_cfg, policy_dict, f"{name}/seed{seed}", envs, seed_dir))
+        run_one(seed_cfg, policy_dict, f"{name}/seed{seed}", envs, seed_dir)
     if not is_rank_zero():
         return {}
     return aggregate_seeds(run_dir, name, seeds)

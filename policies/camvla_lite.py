@@ -442,7 +442,7 @@ class CamVLALite(nn.Module):
 
     def _object_features(self, batch: Mapping[str, Any], b: int) -> torch.Tensor:
         if "object" not in batch:
-            raise KeyError("the state policy needs batch['object'] (the task's object state); got no 'object' key")
+            raise KeyError("batch has no 'object' (the task's object state): the state policy and aux_object need it")
         obj = torch.as_tensor(batch["object"], dtype=torch.float32).to(self.device)
         if obj.shape != (b, self.config.object_dim):
             raise ValueError(f"object must be (B, {self.config.object_dim}) = ({b}, ...), got {tuple(obj.shape)}")

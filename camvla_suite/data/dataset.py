@@ -316,14 +316,14 @@ class DemoDataset(Dataset):
             out["object"] = torch.from_numpy(self._flat_object[frame])
         return out
 
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_handles"] = {}  # open files stay with the process that opened them
+        return state
+
 
 def collate(batch: Any) -> Any:
     """``default_collate``, passing through a batch that :meth:`DemoDataset.__getitems__` collated."""
     if isinstance(batch, dict):
         return batch
     return torch.utils.data.default_collate(batch)
-
-    def __getstate__(self):
-        state = self.__dict__.copy()
-        state["_handles"] = {}  # open files stay with the process that opened them
-        return state

@@ -148,10 +148,8 @@ def render_views(
     options = {"size": size, "pivot": pivot, "drift": drift, "drift_seed": drift_seed, "render_quality": render_quality}
     written: list[Path] = []
     todo: list[tuple[View, Path]] = []
-    with open_demos(demo_path) as f:
-        fingerprint = demos_fingerprint(f)
-        frames = int(f["data"].attrs["total"])
     with _Renderer(demo_path, **options) as renderer:  # resolving a view needs the env's orbit
+        fingerprint, frames = renderer.fingerprint, int(renderer.file["data"].attrs["total"])
         for view in views:
             resolved = renderer.orbit.resolve(view)
             path = out_dir / f"{view_key(resolved, size, drift, drift_seed, render_quality)}.hdf5"
@@ -172,7 +170,7 @@ def render_views(
             ctx = mp.get_context("spawn")  # no forked GL contexts
             with ctx.Pool(n_workers) as pool:
                 jobs = [(str(demo_path), options, [(v.to_dict(), str(p)) for v, p in share]) for share in shares]
-                for rendered in pool.imap_unordered(_render_share, [job for job in jobs]):
+                for rendered in pool.imap_unordered(_render_share, jobs):
                     bar.update(rendered)
         bar.close()
     log.info("%d view files for %s in %s (%d rendered now)", len(written), demo_path, out_dir, len(todo))
