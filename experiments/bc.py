@@ -31,6 +31,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import logging  # noqa: E402
 import shutil  # noqa: E402
+import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import hydra  # noqa: E402
@@ -346,6 +347,7 @@ def run_one(cfg: DictConfig, policy_dict: dict, name: str, envs, run_dir: Path) 
         log.info("%s is finished (skip_done=true): nothing to do", run_dir)
         return {"run_dir": str(run_dir), "summary": json.loads((run_dir / "run.json").read_text())["summary"]}
     distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    stages: dict[str, float] = {}  # wall-clock seconds per stage, written to run.json
     if distributed:  # torchrun: one process per device; rank 0 prepares the data, all train
         import torch
         import torch.distributed as dist
@@ -363,12 +365,14 @@ def run_one(cfg: DictConfig, policy_dict: dict, name: str, envs, run_dir: Path) 
                         f"start again, or name=<other> for a new run"
                     )
                 shutil.rmtree(run_dir)
+            start = time.perf_counter()
             data = [prepare_data(cfg, env) for env in envs]
+            stages["data_s"] = round(time.perf_counter() - start, 1)
         if distributed:
             dist.barrier()  # rank 0 has collected and rendered
             if not is_rank_zero():
                 data = [(demo_path(cfg, env), _rendered(cfg, env)) for env in envs]
-        return _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data)
+        return _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages)
     finally:
         if distributed:
             dist.destroy_process_group()
@@ -386,8 +390,9 @@ def _rendered(cfg, env):
     return render_views(demo_path(cfg, env), cfg.data.train_views, image_size=cfg.policy.image_size, progress=False)
 
 
-def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
-    """Train on every task's demos, then (rank 0) evaluate per task and write the tables."""
+def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages: dict) -> dict:
+    """Train on every task's demos, then (rank 0) evaluate per task and write the tables (and the
+    seconds each stage took into ``stages``)."""
     import json
 
     from camvla_suite.data.demos import open_demos, read_spec
@@ -397,6 +402,7 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
     from policies.training import CHECKPOINT_NAME, POLICY_NAME
 
     resume = bool(cfg.resume) and (run_dir / "train" / CHECKPOINT_NAME).is_file()
+    start = time.perf_counter()
     source = None
     if (run_dir / "train" / "reused.json").is_file():  # resume=true on a run that took another's weights
         source = Path(json.loads((run_dir / "train" / "reused.json").read_text())["from"])
@@ -438,6 +444,8 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
         train_metrics = train(policy, train_ds, train_cfg, valid_dataset=valid_ds, resume=resume, selector=selector)
         if not is_rank_zero():
             return {}
+    stages["train_s"] = round(time.perf_counter() - start, 1)  # training and checkpoint selection
+    start = time.perf_counter()
     policy_path = run_dir / "train" / POLICY_NAME
     results = []
     for env, (path, _), instruction in zip(envs, data, instructions, strict=True):
@@ -456,6 +464,7 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
         )
     if len(results) > 1:
         plot_success_vs_azimuth(results, run_dir / "eval" / "success_vs_azimuth.png")
+    stages["eval_s"] = round(time.perf_counter() - start, 1)
     table = format_table(results)
     header = (
         f"{' + '.join(e.task for e in envs)} / {envs[0].robot}: {cfg.data.n_demos} demos x "
@@ -474,10 +483,12 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data) -> dict:
             "train_azimuths": train_azimuths(cfg),
             "train": train_metrics,
             "train_reused_from": None if source is None else str(source),
+            "stages_s": stages,
             "summary": {r["policy"]["label"]: r["summary"] for r in results},
         },
     )
-    print(f"\n{header}\n\n{table}\n\nrun folder: {run_dir}")
+    took = ", ".join(f"{k[:-2]} {v / 60:.1f} min" for k, v in stages.items())
+    print(f"\n{header}\n\n{table}\n\nstages: {took}\nrun folder: {run_dir}")
     return {"run_dir": str(run_dir), "results": results}
 
 

@@ -1,7 +1,8 @@
 # Options shared by every variant (policies/config.py documents each field).
 observation: image          # image, or state (the privileged bound: policy=state)
 object_dim: 0              # set from the data for observation=state or aux_object > 0
-aux_object: 0.0            # weight of an auxiliary loss regressing the object state from the image (beyond the paper)
+aux_object: 1.0            # weight of an auxiliary loss regressing the object state from the image (beyond the paper;
+                           # training only: 72 -> 95% seen for the baseline, reports/competence.md). 0 = the paper
 # A variant file (baseline.yaml, camvla.yaml, ...) sets the frames and the hand-eye source on top.
 encoder: small_conv        # small_conv (CPU) or resnet18 (GPU; +profile=paper)
 encoder_channels: [32, 64, 64, 128]

@@ -9,3 +9,4 @@ action_frame: base
 state_frame: base
 hand_eye: none
 geometric_head: false
+aux_object: 0.0            # no image to regress it from
