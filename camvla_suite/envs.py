@@ -91,10 +91,16 @@ def make_env(
 
     if render_quality not in RENDER_QUALITIES:
         raise ValueError(f"render_quality must be one of {RENDER_QUALITIES}, got {render_quality!r}")
-    if task not in robosuite.ALL_ENVIRONMENTS:
-        raise ValueError(f"unknown robosuite task {task!r}; known: {sorted(robosuite.ALL_ENVIRONMENTS)}")
+    if task not in robosuite.ALL_ENVIRONMENTS or _is_internal_task(task):
+        known = sorted(name for name in robosuite.ALL_ENVIRONMENTS if not _is_internal_task(name))
+        raise ValueError(f"unknown robosuite task {task!r}; known: {known}")
     if not isinstance(robot, str):
         raise ValueError(f"robot must be the name of one single-arm robot, got {robot!r}")
+    if robot not in robosuite.ALL_ROBOTS:
+        raise ValueError(
+            f"unknown robot {robot!r}; the supported single-arm robots are {list(SUPPORTED_ROBOTS)} "
+            f"(robosuite knows {sorted(robosuite.ALL_ROBOTS)})"
+        )
     if not np.isfinite(base_yaw_deg):
         raise ValueError(f"base_yaw_deg must be finite, got {base_yaw_deg}")
     cameras = [] if camera is None else [camera] if isinstance(camera, str) else list(camera)
@@ -140,6 +146,11 @@ def _size_pair(size: int | tuple[int, int], name: str) -> tuple[int, int]:
     if len(pair) != 2 or any(int(s) != s or int(s) < 8 for s in pair):
         raise ValueError(f"{name} must be an int >= 8 or (height, width) of such ints, got {size!r}")
     return int(pair[0]), int(pair[1])
+
+
+def _is_internal_task(name: str) -> bool:
+    """The subclasses :func:`_task_class` registers in robosuite (``Lift_CamvlaFast``), not tasks of their own."""
+    return name.endswith(("_CamvlaFast", "_CamvlaFull"))
 
 
 @functools.cache

@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 
 from camvla_suite import geometry
-from camvla_suite.logs import write_json
+from camvla_suite.logs import progress, write_json
 from camvla_suite.stats import format_rate, wilson_interval
 from camvla_suite.views import DriftingCamera, View, ViewGrid
 
@@ -431,7 +431,6 @@ def evaluate(
         ``{"config", "policy", "summary", "per_view", "relative_drops", "episodes"}``; with
         ``cfg.out_dir`` also written there (``results.json``, ``per_view.csv``, the plot, videos).
     """
-    from tqdm.auto import tqdm
 
     from camvla_suite.experts import INSTRUCTIONS
     from policies.camvla_lite import CamVLALite
@@ -461,7 +460,7 @@ def evaluate(
     init_args = (str(policy_path), spec_dict, cfg.to_dict(), instruction, 1 if workers > 1 else 0)
     start = time.perf_counter()
     episodes: list[dict[str, Any]] = []
-    bar = tqdm(total=len(jobs), desc=f"eval {label or policy.config.variant}", unit="ep", disable=not cfg.progress)
+    bar = progress(len(jobs), f"eval {label or policy.config.variant}", unit="ep", enabled=cfg.progress)
     if workers <= 1:
         _init_worker(*init_args)
         if "error" in _WORKER:

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import logging
+import sys
+
+#: Seconds between progress lines when stderr is not a terminal (a log file, CI).
+LOG_PROGRESS_EVERY_S = 30.0
 
 
 def setup_logging(level: int = logging.INFO) -> None:
@@ -34,3 +38,40 @@ def write_json(path, obj) -> None:
     tmp.write_text(json.dumps(obj, indent=2))
     os.replace(tmp, path)
     logging.getLogger(__name__).info("wrote %s", path)
+
+
+class _Lines:
+    """A file for tqdm that turns its carriage-return redraws into whole lines (for log files)."""
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def write(self, text: str) -> None:
+        text = text.replace("\r", "").strip()
+        if text:
+            self.stream.write(text + "\n")
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+
+def progress(total: int, desc: str, *, unit: str = "it", initial: int = 0, enabled: bool = True):
+    """A tqdm progress bar on a terminal; in a non-interactive log one plain line every
+    :data:`LOG_PROGRESS_EVERY_S` seconds (no carriage returns flooding the file); nothing when
+    ``enabled`` is false."""
+    from tqdm import tqdm
+
+    if not enabled:
+        return tqdm(total=total, initial=initial, disable=True)
+    if sys.stderr.isatty():
+        return tqdm(total=total, initial=initial, desc=desc, unit=unit, dynamic_ncols=True)
+    return tqdm(
+        total=total,
+        initial=initial,
+        desc=desc,
+        unit=unit,
+        file=_Lines(sys.stderr),
+        mininterval=LOG_PROGRESS_EVERY_S,
+        maxinterval=LOG_PROGRESS_EVERY_S,
+        ncols=100,
+    )

@@ -19,6 +19,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import json  # noqa: E402
+import logging  # noqa: E402
 import shutil  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -28,6 +29,8 @@ from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
 from bc import apply_debug  # noqa: E402
+
+log = logging.getLogger(__name__)
 
 
 @hydra.main(config_path="conf", config_name="ppo_finetune", version_base="1.3")
@@ -57,6 +60,10 @@ def main(cfg: DictConfig) -> dict:
     if init is None:
         preset = "baseline" if cfg.action_frame == "base" else "camvla_dagger"
         scratch_policy = PolicyConfig.preset(preset, instructions=(INSTRUCTIONS[cfg.env.task],)).to_dict()
+    hand_eye = cfg.hand_eye if cfg.action_frame == "camera" else "ground_truth"
+    if init is None and hand_eye == "predicted":  # no trained head to predict with: the one sensible choice
+        log.info("init=none has no trained geometric head: camera-frame actions are composed with the ground truth")
+        hand_eye = "ground_truth"
     ppo = OmegaConf.to_container(cfg.ppo, resolve=True)
     pcfg = PPOConfig(
         task=cfg.env.task,
@@ -66,7 +73,7 @@ def main(cfg: DictConfig) -> dict:
         init=init,
         policy=scratch_policy,
         action_frame=cfg.action_frame,
-        hand_eye=cfg.hand_eye if cfg.action_frame == "camera" else "ground_truth",
+        hand_eye=hand_eye,
         seed=cfg.seed,
         device=cfg.device,
         resume=cfg.resume,

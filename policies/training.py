@@ -68,9 +68,9 @@ import torch
 from torch import distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset, Sampler, Subset
-from tqdm.auto import tqdm
 
 from camvla_suite.data.dataset import collate
+from camvla_suite.logs import progress
 from policies.camvla_lite import CamVLALite, atomic_torch_save, compute_normalization
 from policies.precision import PRECISIONS, autocast, resolve_precision
 
@@ -684,7 +684,7 @@ def train(
     selection_path = out_dir / SELECTION_NAME
     history = _read_selection(selection_path, step) if (resume and selector is not None and main) else []
     batches = iter(loader)
-    bar = tqdm(total=cfg.steps, initial=step, desc="train", dynamic_ncols=True, disable=None if main else True)
+    bar = progress(cfg.steps, "train", unit="step", initial=step, enabled=main)
     try:
         while step < cfg.steps:
             batch = next(batches)

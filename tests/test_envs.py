@@ -305,11 +305,15 @@ def test_drifting_camera_moves_every_step(lift):
         ({"task": "Lift", "image_size": 3}, "image_size"),
         ({"task": "Lift", "camera": "nosuchcam"}, "unknown camera 'nosuchcam'"),
         ({"task": "TwoArmLift", "robot": "Panda"}, "TwoArmLift is a two-arm task"),
+        ({"task": "Lift", "robot": "Pandaa"}, r"unknown robot 'Pandaa'; the supported single-arm robots are \['Panda'"),
+        ({"task": "Lift_CamvlaFast"}, "unknown robosuite task 'Lift_CamvlaFast'"),
     ],
 )
 def test_bad_env_specs(kwargs, match):
-    with pytest.raises(ValueError, match=match):
+    camvla_suite.make_env("Lift", image_size=8).close()  # registers Lift_CamvlaFast in robosuite
+    with pytest.raises(ValueError, match=match) as error:
         camvla_suite.make_env(**kwargs)
+    assert "_Camvla" not in str(error.value).split("known:")[-1]  # internal subclasses never listed
 
 
 @pytest.mark.parametrize(

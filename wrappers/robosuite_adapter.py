@@ -79,7 +79,7 @@ class RobosuiteAdapter(gym.Env):
 
         if not isinstance(rs_env, MujocoEnv):
             raise TypeError(f"rs_env must be a robosuite environment, got {type(rs_env).__name__}")
-        _check_supported(rs_env)
+        check_supported(rs_env)
         if getattr(rs_env, "use_camera_obs", False):
             raise ValueError("create the robosuite env with use_camera_obs=False: the adapter renders images itself")
         if not rs_env.ignore_done:
@@ -176,14 +176,11 @@ class RobosuiteAdapter(gym.Env):
         This is the frame robosuite's OSC interprets ``input_ref_frame="base"`` actions in: the
         ``<robot>_<arm>_center`` site, read exactly as the controller reads it.
         """
-        pos, R = self._robot.composite_controller.get_controller_base_pose(self._arm)
-        return geometry.make_pose(R, pos)
+        return controller_base_pose(self.rs_env)
 
     def T_world_cam(self, camera: str | None = None) -> np.ndarray:
         """Current pose of a camera in the world, OpenCV axes, (4, 4)."""
-        cam_id = self.sim.model.camera_name2id(camera or self.camera)
-        R_world_cam_mj = self.sim.data.cam_xmat[cam_id].reshape(3, 3)
-        return geometry.make_pose(geometry.mujoco_to_opencv_rotation(R_world_cam_mj), self.sim.data.cam_xpos[cam_id])
+        return camera_pose(self.sim, camera or self.camera)
 
     def T_base_cam(self, camera: str | None = None) -> np.ndarray:
         """Hand-eye transform of a camera (OpenCV axes), (4, 4): ``p_base = T_base_cam @ p_cam``."""
@@ -335,8 +332,37 @@ def _image_space(size: tuple[int, int]) -> gym.spaces.Box:
     return gym.spaces.Box(0, 255, (size[0], size[1], 3), np.uint8)
 
 
-def _check_supported(rs_env) -> None:
-    """Reject envs whose action is not one arm's delta OSC_POSE in the base frame (and a gripper)."""
+def controller_base_pose(rs_env) -> np.ndarray:
+    """``T_world_base`` (4, 4): the frame robosuite's OSC reads ``input_ref_frame="base"`` actions in
+    (the ``<robot>_<arm>_center`` site of the single arm), read exactly as the controller reads it."""
+    robot = rs_env.robots[0]
+    pos, R = robot.composite_controller.get_controller_base_pose(robot.arms[0])
+    return geometry.make_pose(R, pos)
+
+
+def camera_pose(sim, camera: str) -> np.ndarray:
+    """``T_world_cam`` (4, 4) of a camera in OpenCV axes (x right, y down, z forward), from the live state."""
+    known = sim.model.camera_names
+    if camera not in known:
+        raise ValueError(f"unknown camera {camera!r}; this model has {sorted(known)}")
+    cam_id = sim.model.camera_name2id(camera)
+    R_world_cam_mj = sim.data.cam_xmat[cam_id].reshape(3, 3)
+    return geometry.make_pose(geometry.mujoco_to_opencv_rotation(R_world_cam_mj), sim.data.cam_xpos[cam_id])
+
+
+def input_ref_frame(rs_env) -> str:
+    """The frame the single arm's OSC reads delta actions in: ``"base"`` or ``"world"``."""
+    robot = rs_env.robots[0]
+    return robot.part_controllers[robot.arms[0]].input_ref_frame
+
+
+def check_supported(rs_env, ref_frames: Sequence[str] = ("base",)) -> None:
+    """Reject envs whose action is not one arm's delta OSC_POSE in one of ``ref_frames`` (and a gripper).
+
+    Raises:
+        ValueError: naming what is unsupported (several robots or arms, another controller,
+            absolute input, another reference frame, extra action dofs).
+    """
     from robosuite.controllers.parts.arm.osc import OperationalSpaceController
 
     name = type(rs_env).__name__
@@ -359,8 +385,11 @@ def _check_supported(rs_env) -> None:
             f"{robot.name}'s OSC has input_type={controller.input_type!r}; only 'delta' actions are frame-free "
             "(an absolute target would depend on the hand-eye translation)"
         )
-    if controller.input_ref_frame != "base":
-        raise ValueError(f"{robot.name}'s OSC has input_ref_frame={controller.input_ref_frame!r}; 'base' is required")
+    if controller.input_ref_frame not in ref_frames:
+        raise ValueError(
+            f"{robot.name}'s OSC has input_ref_frame={controller.input_ref_frame!r}; "
+            f"{' or '.join(repr(f) for f in ref_frames)} is required"
+        )
     low, high = rs_env.action_spec
     if rs_env.action_dim not in (6, 7) or not (np.all(low == -1.0) and np.all(high == 1.0)):
         raise ValueError(

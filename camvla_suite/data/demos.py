@@ -44,6 +44,8 @@ from typing import Any
 import h5py
 import numpy as np
 
+from camvla_suite.logs import progress as progress_bar
+
 log = logging.getLogger(__name__)
 
 #: Written to ``data.attrs["camvla_format"]``; files without it are refused as foreign.
@@ -303,7 +305,6 @@ def collect_demos(
         ValueError: unknown task, bad sizes; DemoFileError: a foreign/corrupt/mismatched file to resume.
         FileExistsError: ``path`` exists and ``resume`` is False.
     """
-    from tqdm import tqdm
 
     from camvla_suite.experts import EXPERTS, HORIZONS, INSTRUCTIONS, make_expert
 
@@ -332,7 +333,7 @@ def collect_demos(
     lengths: list[int] = []
     pending: list[dict[str, Any]] = []
     episode_index = start_episode
-    bar = tqdm(total=n_demos, initial=existing, desc=f"collect {task}", disable=not progress)
+    bar = progress_bar(n_demos, f"collect {task}", unit="demo", initial=existing, enabled=progress)
 
     def commit():
         copy = path.exists()

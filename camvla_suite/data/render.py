@@ -35,6 +35,7 @@ import numpy as np
 
 from camvla_suite import geometry
 from camvla_suite.data.demos import atomic_hdf5, demo_names, open_demos, read_spec
+from camvla_suite.logs import progress as progress_bar
 from camvla_suite.views import DriftingCamera, View, ViewGrid
 
 log = logging.getLogger(__name__)
@@ -134,7 +135,6 @@ def render_views(
     Raises:
         DemoFileError: not a demo file. ValueError: a bad view spec.
     """
-    from tqdm import tqdm
 
     if isinstance(views, str):
         views = ViewGrid.named(views)
@@ -159,7 +159,7 @@ def render_views(
                 continue
             todo.append((resolved, path))
         n_workers = min(int(workers) or (os.cpu_count() or 1), len(todo))
-        bar = tqdm(total=frames * len(todo), desc=f"render {Path(demo_path).name}", unit="img", disable=not progress)
+        bar = progress_bar(frames * len(todo), f"render {Path(demo_path).name}", unit="img", enabled=progress)
         if n_workers <= 1:
             for resolved, path in todo:
                 renderer.render_file(resolved, path, bar.update)
