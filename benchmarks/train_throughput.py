@@ -3,9 +3,12 @@
 1. Training samples/s of CamVLA-lite (the default run's network, 84 px, batch 64) through the
    trainer's own step (:func:`policies.training.optimization_step`: forward, backward, clipping,
    fused AdamW) with batches from a ``DataLoader`` over an in-memory dataset in DemoDataset's
-   format, as in training. fp32 and the path ``precision="auto"`` resolves to on this machine
-   (:mod:`policies.precision`) alternate over ``--rounds`` rounds; medians and their ratio.
-   A bf16 step's loss is checked against fp32's on the same batch and weights.
+   format, as in training. Three paths, each round in a fresh process (the allocator setting is
+   process-wide) and alternating over ``--rounds`` rounds; medians and ratios to plain fp32:
+   ``fp32`` (stock allocator: the old training path), ``fp32+keep`` (fp32 with
+   :func:`policies.precision.keep_freed_memory`) and the path training takes on this machine
+   (``precision="auto"`` plus the allocator setting on a CPU). A bf16 step's loss is checked
+   against fp32's on the same batch and weights.
 2. Evaluation rollouts: closed-loop env steps/s (Lift, the env stack of the evaluation harness,
    the policy acting, chunks of 5) with the policy in fp32 and under the chosen precision. The
    harness acts in fp32: one observation at a time, bf16's casts cost more than they save (measured
@@ -121,7 +124,7 @@ def time_rollouts(precision: str, args) -> float:
     import torch
 
     from camvla_suite.data.demos import EnvSpec
-    from camvla_suite.evaluation import EvalConfig, _make_eval_env
+    from evaluation.harness import EvalConfig, _make_eval_env
     from policies.precision import autocast
 
     torch.manual_seed(0)
@@ -140,6 +143,19 @@ def time_rollouts(precision: str, args) -> float:
     return rate
 
 
+def _train_in_child(precision: str, keep: bool, args) -> float:
+    """:func:`time_training` in a fresh interpreter (with or without the allocator setting)."""
+    import json
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, __file__, "--child", precision, "--child-keep", str(int(keep))]
+    cmd += ["--variant", args.variant, "--size", str(args.size), "--batch-size", str(args.batch_size)]
+    cmd += ["--steps", str(args.steps)]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    return float(json.loads(out.strip().splitlines()[-1])["samples_per_s"])
+
+
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--variant", default="camvla")
@@ -149,7 +165,18 @@ def main(argv=None) -> dict:
     parser.add_argument("--rollout-steps", type=int, default=150, help="timed env steps per round")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--child", default=None, help=argparse.SUPPRESS)  # one timing, in a fresh process
+    parser.add_argument("--child-keep", type=int, default=0, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.child:
+        import json
+
+        from policies.precision import keep_freed_memory
+
+        if args.child_keep:
+            keep_freed_memory()
+        print(json.dumps({"samples_per_s": time_training(args.child, args)}))
+        return {}
     setup_logging()
 
     import torch
@@ -157,11 +184,16 @@ def main(argv=None) -> dict:
     from policies.precision import cpu_has_amx, resolve_precision
 
     chosen = resolve_precision("auto", torch.device("cpu"))
-    train = {"fp32": [], chosen: []}
+    keeps = _glibc()  # training calls keep_freed_memory() on a CPU; it takes effect on glibc only
+    path = f"{chosen}+keep" if keeps else chosen  # what training does on this machine
+    paths = {"fp32": ("fp32", False), "fp32+keep": ("fp32", True), path: (chosen, keeps)}
+    if not keeps:
+        paths.pop("fp32+keep")
+    train = {name: [] for name in paths}
     rollout = {"fp32": [], chosen: []}
-    for _ in range(args.rounds):  # alternate, so that a noisy neighbour hits both paths alike
-        for p in train:
-            train[p].append(time_training(p, args))
+    for _ in range(args.rounds):  # alternate, so that a noisy neighbour hits every path alike
+        for name, (precision, keep) in paths.items():
+            train[name].append(_train_in_child(precision, keep, args))
         for p in rollout:
             rollout[p].append(time_rollouts(p, args))
     med = {k: statistics.median(v) for k, v in train.items()}
@@ -173,8 +205,12 @@ def main(argv=None) -> dict:
         "variant": args.variant,
         "image_size": args.size,
         "batch_size": args.batch_size,
+        "training_path": path,
         "train_samples_per_s": med,
-        "train_ratio": med[chosen] / med["fp32"],
+        "train_ratio": med[path] / med["fp32"],
+        "train_ratio_precision_only": (
+            med[path] / med["fp32+keep"] if "fp32+keep" in med else med[path] / med["fp32"]
+        ),
         "train_rounds": train,
         "rollout_env_steps_per_s": med_roll,
         "rollout_ratio": med_roll[chosen] / med_roll["fp32"],
@@ -182,8 +218,10 @@ def main(argv=None) -> dict:
     }
     print(f"CPU AMX: {result['cpu_has_amx']}, {result['torch_threads']} torch threads; chosen precision: {chosen}")
     print(
-        f"training ({args.variant}, {args.size} px, batch {args.batch_size}): fp32 {med['fp32']:.0f} samples/s, "
-        f"{chosen} {med[chosen]:.0f} samples/s: {result['train_ratio']:.2f}x"
+        f"training ({args.variant}, {args.size} px, batch {args.batch_size}): "
+        + ", ".join(f"{k} {v:.0f} samples/s" for k, v in med.items())
+        + f"; {path} / fp32: {result['train_ratio']:.2f}x ({result['train_ratio_precision_only']:.2f}x from the "
+        "precision alone)"
     )
     print(
         f"evaluation rollouts (Lift, env + policy): fp32 {med_roll['fp32']:.1f} env steps/s, {chosen} "
@@ -194,6 +232,12 @@ def main(argv=None) -> dict:
     if args.json:
         write_json(args.json, result)
     return result
+
+
+def _glibc() -> bool:
+    import platform
+
+    return platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@
 project relies on (no robosuite-side camera observations, soft resets, no ``done`` on the
 horizon), optionally rotates the robot base about the world vertical (to test frames with a base
 that is not aligned with the world) and decimates the visual meshes for fast offscreen rendering,
-then wraps it in :class:`wrappers.RobosuiteAdapter`.
+then wraps it in :class:`camvla_suite.adapter.RobosuiteAdapter`.
 
 Example:
     >>> import camvla_suite
@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the first mujoco import
+
+from camvla_suite.adapter import RobosuiteAdapter  # noqa: E402
 
 #: The single-arm robots whose default arm controller is OSC_POSE with delta input in the base frame.
 SUPPORTED_ROBOTS = ("Panda", "Sawyer", "UR5e", "IIWA", "Jaco", "Kinova3")
@@ -78,7 +80,7 @@ def make_env(
         **robosuite_kwargs: forwarded to ``robosuite.make`` (e.g. ``controller_configs``).
 
     Returns:
-        A :class:`wrappers.RobosuiteAdapter`.
+        A :class:`camvla_suite.adapter.RobosuiteAdapter`.
 
     Raises:
         ValueError: unknown task, render quality or bad sizes; a robot/controller that is not a
@@ -87,7 +89,6 @@ def make_env(
     import robosuite
     from robosuite.environments.manipulation.two_arm_env import TwoArmEnv
 
-    from wrappers.robosuite_adapter import RobosuiteAdapter
 
     if render_quality not in RENDER_QUALITIES:
         raise ValueError(f"render_quality must be one of {RENDER_QUALITIES}, got {render_quality!r}")
@@ -225,7 +226,7 @@ def workspace_centre(rs_env) -> np.ndarray:
 
 
 def make_orbit(env, camera: str | None = None, pivot: str | Sequence[float] = "workspace"):
-    """The :class:`~camvla_suite.views.Orbit` of a camera of a :class:`~wrappers.RobosuiteAdapter`.
+    """The :class:`~camvla_suite.views.Orbit` of a camera of a :class:`~camvla_suite.adapter.RobosuiteAdapter`.
 
     Azimuth 0 is always the canonical camera's position; the camera looks at the pivot.
 

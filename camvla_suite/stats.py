@@ -136,7 +136,7 @@ def paired_comparison(
 
     Args:
         episodes_a, episodes_b: per-episode records (``results["episodes"]`` of
-            :func:`camvla_suite.evaluation.evaluate`: ``azimuth_deg``, ``seed``, ``success``).
+            :func:`evaluation.harness.evaluate`: ``azimuth_deg``, ``seed``, ``success``).
         azimuths: only these views (e.g. the unseen ones); None: every shared view.
 
     Raises:

@@ -228,7 +228,7 @@ def train_azimuths(cfg: DictConfig) -> list[float]:
 
 
 def eval_config(cfg: DictConfig, out_dir: Path):
-    from camvla_suite.evaluation import EvalConfig
+    from evaluation import EvalConfig
 
     options = OmegaConf.to_container(cfg.eval, resolve=True)
     if options["views"] is None:
@@ -396,8 +396,8 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages: dic
     import json
 
     from camvla_suite.data.demos import open_demos, read_spec
-    from camvla_suite.evaluation import evaluate, format_table, plot_success_vs_azimuth
     from camvla_suite.logs import write_json
+    from evaluation import evaluate, format_table, plot_success_vs_azimuth
     from policies import CamVLALite, PolicyConfig, TrainConfig, train
     from policies.training import CHECKPOINT_NAME, POLICY_NAME
 
@@ -497,7 +497,7 @@ def make_selector(cfg: DictConfig, envs, data, instructions, run_dir: Path):
     onwards) disjoint from the demos' and from the test episodes' (``eval.seed``): the test views are
     never looked at to choose weights."""
     from camvla_suite.data.demos import open_demos, read_spec
-    from camvla_suite.evaluation import EvalConfig, evaluate
+    from evaluation import EvalConfig, evaluate
 
     n_select = len(train_azimuths(cfg)) * int(cfg.select.episodes)  # distinct placements: one per rollout
     if abs(int(cfg.select.seed) - int(cfg.eval.seed)) < max(int(cfg.eval.episodes), n_select):

@@ -1,4 +1,4 @@
-"""Evaluate saved CamVLA-lite policies over a view grid (camvla_suite.evaluation).
+"""Evaluate saved CamVLA-lite policies over a view grid (evaluation.harness).
 
 Usage:
     python experiments/evaluate.py checkpoint=outputs/bc/Lift_Panda/camvla/train/policy.pt
@@ -58,8 +58,8 @@ def env_of(checkpoint: Path, cfg: DictConfig):
 
 @hydra.main(config_path="conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> list[dict]:
-    from camvla_suite.evaluation import EvalConfig, evaluate, format_table, plot_success_vs_azimuth
     from camvla_suite.logs import setup_logging
+    from evaluation.harness import EvalConfig, evaluate, format_table, plot_success_vs_azimuth
     from policies import CamVLALite
 
     setup_logging()

@@ -38,10 +38,10 @@ def main(cfg: DictConfig) -> dict:
     from hydra.core.hydra_config import HydraConfig
 
     from camvla_suite.data.demos import EnvSpec
-    from camvla_suite.evaluation import EvalConfig, evaluate, format_table
     from camvla_suite.experts import INSTRUCTIONS
     from camvla_suite.logs import setup_logging, write_json
     from camvla_suite.views import ViewGrid
+    from evaluation import EvalConfig, evaluate, format_table
     from policies import CamVLALite, PolicyConfig
     from policies.ppo import PPOConfig, finetune
 

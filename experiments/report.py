@@ -39,7 +39,7 @@ matplotlib.use("Agg")
 import report_ablations as ablations  # noqa: E402
 import report_competence  # noqa: E402
 
-from camvla_suite.evaluation import format_table, plot_success_vs_azimuth  # noqa: E402
+from evaluation import format_table, plot_success_vs_azimuth  # noqa: E402
 
 
 def _pct(x) -> str:

@@ -19,7 +19,7 @@
   TensorBoard (``tb/``); SB3's progress bar.
 
 The final policy's mean action is exported as a :class:`PPOActor` that evaluates with the same
-harness as BC (:func:`camvla_suite.evaluation.evaluate` needs a CamVLA-lite checkpoint, so the
+harness as BC (:func:`evaluation.harness.evaluate` needs a CamVLA-lite checkpoint, so the
 fine-tuned weights are written back into one: ``policy.pt``, chunk of the first action repeated).
 """
 

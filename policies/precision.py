@@ -59,6 +59,34 @@ def resolve_precision(precision: str, device: torch.device) -> str:
     return precision
 
 
+#: glibc ``mallopt`` parameters (malloc.h).
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+@functools.lru_cache(maxsize=1)
+def keep_freed_memory() -> bool:
+    """Let glibc's allocator keep and reuse freed blocks instead of returning them to the kernel.
+
+    A CPU training step allocates and frees the same large activation buffers every step; above
+    glibc's mmap threshold (at most 32 MB) each one is a fresh ``mmap`` whose pages the kernel must
+    fault in and zero again (1.5 M minor page faults per 40 steps here, ~12% of the step in system
+    time). Raising the mmap and trim thresholds to 1 GB keeps those buffers in the heap: 6-12x fewer
+    faults and ~15-20% faster steps in fp32 and bf16 alike (``benchmarks/train_throughput.py``).
+    Numerics are untouched. Process-wide and idempotent; a no-op (returns False) off glibc.
+    """
+    import ctypes
+    import ctypes.util
+    import platform
+
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return bool(libc.mallopt(_M_MMAP_THRESHOLD, 1 << 30)) and bool(libc.mallopt(_M_TRIM_THRESHOLD, 1 << 30))
+    except (OSError, AttributeError):  # pragma: no cover - an unusual libc
+        return False
+
+
 def autocast(precision: str, device: torch.device):
     """The autocast context of a resolved precision (a no-op context for ``"fp32"``)."""
     if precision == "bf16":

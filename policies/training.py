@@ -72,7 +72,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler, Subset
 from camvla_suite.data.dataset import collate
 from camvla_suite.logs import progress
 from policies.camvla_lite import CamVLALite, atomic_torch_save, compute_normalization
-from policies.precision import PRECISIONS, autocast, resolve_precision
+from policies.precision import PRECISIONS, autocast, keep_freed_memory, resolve_precision
 
 __all__ = [
     "CHECKPOINT_NAME",
@@ -633,9 +633,10 @@ def train(
             logger.info("computing normalisation from %d training samples", min(n_data, NORM_MAX_SAMPLES))
         policy.set_normalization(_normalization_from(train_dataset, cfg.seed))  # a function of the data
     precision = resolve_precision(cfg.precision, device)
+    allocator = device.type == "cpu" and keep_freed_memory()  # ~15-20% faster CPU steps (see precision.py)
     policy.to(device)
     if main:
-        logger.info("training on %s in %s", device, precision)
+        logger.info("training on %s in %s%s", device, precision, " (freed memory kept for reuse)" if allocator else "")
     policy.train()
     optimizer = make_optimizer(policy, cfg, device)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_schedule(s, cfg) / cfg.lr)

@@ -52,6 +52,8 @@ def test_bc_debug_runs_end_to_end_and_resumes(tmp_path):
     info = json.loads((run / "run.json").read_text())
     assert info["train"]["steps"] == 4  # train.steps on the command line beats debug_sizes' 6
     assert info["train_azimuths"] == [-90.0, -45.0, 0.0, 45.0, 90.0]
+    assert set(info["stages_s"]) == {"data_s", "train_s", "eval_s"} and all(t >= 0 for t in info["stages_s"].values())
+    assert "stages: data " in proc.stdout
     results = json.loads((run / "eval" / "results.json").read_text())
     assert [r["azimuth_deg"] for r in results["per_view"]] == [0.0, 10.0, 45.0]
     assert [r["seen"] for r in results["per_view"]] == [True, False, True]

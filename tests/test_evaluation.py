@@ -8,7 +8,8 @@ import pytest
 
 from camvla_suite import geometry
 from camvla_suite.data.demos import EnvSpec
-from camvla_suite.evaluation import (
+from camvla_suite.views import ViewGrid
+from evaluation.harness import (
     EvalConfig,
     _init_worker,
     _make_eval_env,
@@ -17,7 +18,6 @@ from camvla_suite.evaluation import (
     relative_drops,
     summarize,
 )
-from camvla_suite.views import ViewGrid
 from policies import CamVLALite, PolicyConfig
 from tests.fakes import tiny_policy_options
 
@@ -137,7 +137,7 @@ def test_worker_that_cannot_start_fails_the_evaluation(saved, tmp_path):
 
 
 def _episode_env(policy_path, **cfg_kwargs):
-    from camvla_suite import evaluation
+    from evaluation import harness as evaluation
 
     cfg = EvalConfig(views=[30], episodes=1, horizon=4, workers=1, progress=False, **cfg_kwargs)
     _init_worker(str(policy_path), EnvSpec("Lift").__dict__, cfg.to_dict(), "lift the red cube", 1)

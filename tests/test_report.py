@@ -4,8 +4,8 @@ import json
 import sys
 from pathlib import Path
 
-from camvla_suite.evaluation import summarize
 from camvla_suite.views import ViewGrid
+from evaluation import summarize
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 

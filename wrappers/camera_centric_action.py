@@ -44,8 +44,8 @@ import gymnasium as gym
 import numpy as np
 
 from camvla_suite import geometry
+from camvla_suite.adapter import RobosuiteAdapter
 from wrappers.hand_eye import HandEyeSource, make_hand_eye_source
-from wrappers.robosuite_adapter import RobosuiteAdapter
 from wrappers.stock_env import LiveFrames, as_gymnasium, find_robosuite_env
 
 ACTION_DIM = 7

@@ -8,7 +8,7 @@ view as a dict: azimuth, elevation, radius, roll, fovy, look-at offset, seen) an
 ``T_base_cam`` and ``intrinsics`` (from the adapter) describe the camera that took ``obs``. The
 observation never contains the hand-eye.
 
-Needs: an env whose ``unwrapped`` is a :class:`wrappers.RobosuiteAdapter`.
+Needs: an env whose ``unwrapped`` is a :class:`camvla_suite.adapter.RobosuiteAdapter`.
 
 Example:
     >>> import camvla_suite
@@ -32,9 +32,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from camvla_suite.adapter import RobosuiteAdapter
 from camvla_suite.envs import make_orbit
 from camvla_suite.views import DriftingCamera, View, ViewGrid, ViewSampler
-from wrappers.robosuite_adapter import RobosuiteAdapter
 
 
 class RandomizeCameraExtrinsics(gym.Wrapper):

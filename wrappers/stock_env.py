@@ -1,6 +1,6 @@
 """Stock robosuite envs (a raw ``robosuite.make`` env, or robosuite's own ``GymWrapper``) under our wrappers.
 
-Our :class:`~wrappers.RobosuiteAdapter` reports the observing camera's hand-eye in ``info``; a
+Our :class:`~camvla_suite.adapter.RobosuiteAdapter` reports the observing camera's hand-eye in ``info``; a
 stock env does not. :class:`LiveFrames` computes it from the live simulation exactly as the
 adapter does (the controller's base site, the camera's ``cam_xmat`` in OpenCV axes), and says in
 which frame the arm's OSC reads delta actions (``input_ref_frame``: base or world), so a
@@ -27,7 +27,7 @@ import gymnasium as gym
 import numpy as np
 
 from camvla_suite import geometry
-from wrappers.robosuite_adapter import camera_pose, check_supported, controller_base_pose, input_ref_frame
+from camvla_suite.adapter import camera_pose, check_supported, controller_base_pose, input_ref_frame
 
 log = logging.getLogger(__name__)
 

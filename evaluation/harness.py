@@ -54,7 +54,15 @@ from camvla_suite.logs import progress, write_json
 from camvla_suite.stats import format_rate, wilson_interval
 from camvla_suite.views import DriftingCamera, View, ViewGrid
 
-__all__ = ["EVAL_SEED", "EvalConfig", "evaluate", "plot_success_vs_azimuth", "relative_drops", "summarize"]
+__all__ = [
+    "EVAL_SEED",
+    "EvalConfig",
+    "evaluate",
+    "format_table",
+    "plot_success_vs_azimuth",
+    "relative_drops",
+    "summarize",
+]
 
 log = logging.getLogger(__name__)
 

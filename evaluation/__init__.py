@@ -1,0 +1,26 @@
+"""Closed-loop evaluation over a view grid: the layer above ``policies`` (see :mod:`evaluation.harness`).
+
+Layers import only downward: ``camvla_suite`` (geometry, views, the robosuite adapter and env
+factory, rendering, experts, data) <- ``wrappers`` <- ``policies`` <- ``evaluation`` and
+``experiments/`` (``tests/test_layers.py`` checks it).
+"""
+
+from evaluation.harness import (
+    EVAL_SEED,
+    EvalConfig,
+    evaluate,
+    format_table,
+    plot_success_vs_azimuth,
+    relative_drops,
+    summarize,
+)
+
+__all__ = [
+    "EVAL_SEED",
+    "EvalConfig",
+    "evaluate",
+    "format_table",
+    "plot_success_vs_azimuth",
+    "relative_drops",
+    "summarize",
+]
