@@ -486,7 +486,7 @@ def evaluate(
             for record in pool.imap_unordered(_run_episode, jobs):
                 episodes.append(record)
                 bar.update()
-                bar.set_postfix(success=f"{np.mean([e['success'] for e in episodes]):.2f}")
+                bar.set_postfix(success=f"{np.mean([e['success'] for e in episodes]):.2f}", refresh=False)
     bar.close()
     episodes.sort(key=lambda e: (e["view_index"], e["episode"]))
     results = {

@@ -30,6 +30,8 @@ def load_rows(root: Path) -> list[dict]:
             if seeds.is_file():
                 seed_list = json.loads(seeds.read_text())["seeds"]
                 dirs = [run / f"seed{s}" for s in seed_list]
+            elif any(run.glob("seed*/run.json")):  # a seeds run still under way: its finished seeds
+                dirs = sorted((p.parent for p in run.glob("seed*/run.json")), key=lambda d: int(d.name[4:]))
             elif (run / "run.json").is_file():
                 dirs = [run]
             else:
@@ -155,9 +157,12 @@ def comparisons(rows: list[dict], pairs: list[tuple[str, str]]) -> str:
     return "\n".join(lines) if len(lines) > 2 else ""
 
 
-def page(root: Path, pairs: list[tuple[str, str]] | None = None) -> str | None:
-    rows = load_rows(root)
-    if not rows:
+def page(roots: Path | list[Path], pairs: list[tuple[str, str]] | None = None) -> str | None:
+    """The page: one table per root (the first is the main comparison), then the paired tests."""
+    roots = [roots] if isinstance(roots, Path) else [Path(r) for r in roots]
+    by_root = [(root, load_rows(root)) for root in roots if root.is_dir()]
+    by_root = [(root, rows) for root, rows in by_root if rows]
+    if not by_root:
         return None
     text = [
         "# Behaviour-cloning competence on Lift",
@@ -167,9 +172,10 @@ def page(root: Path, pairs: list[tuple[str, str]] | None = None) -> str | None:
         "rate [95% Wilson interval] of its episodes (episode j of every view starts from the same",
         "placement, so a one-seed interval over views is optimistic when success depends on the placement).",
         "",
-        table(rows),
-        "",
     ]
+    for root, rows in by_root:
+        text += [f"## Runs in `{root}`", "", table(rows), ""]
+    rows = [row for _, rows in by_root for row in rows]
     if pairs:
         cmp = comparisons(rows, pairs)
         if cmp:
@@ -179,13 +185,14 @@ def page(root: Path, pairs: list[tuple[str, str]] | None = None) -> str | None:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--root", default="outputs/bc", type=Path)
+    parser.add_argument("--root", action="append", type=Path, help="a folder of runs (repeatable; default outputs/bc)")
     parser.add_argument("--out", default="reports", type=Path)
     parser.add_argument("--pair", nargs=2, action="append", default=[], metavar=("A", "B"))
     args = parser.parse_args(argv)
-    text = page(args.root, [tuple(p) for p in args.pair])
+    roots = args.root or [Path("outputs/bc")]
+    text = page(roots, [tuple(p) for p in args.pair])
     if text is None:
-        raise SystemExit(f"no finished runs under {args.root}")
+        raise SystemExit(f"no finished runs under {', '.join(map(str, roots))}")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "competence.md").write_text(text)
     print(text)

@@ -309,6 +309,11 @@ class CamVLALite(nn.Module):
         self.config = config
         c = config
         self.encoder: nn.Module | None = None
+        if c.aux_object > 0 and c.object_dim < 1:
+            raise ValueError(
+                f"PolicyConfig.aux_object={c.aux_object} regresses the object state from the image: it needs "
+                f"object_dim >= 1 (the length of the data's object state), got {c.object_dim}"
+            )
         self.pool: nn.Module | None = None
         if c.observation == "image":
             self.encoder = build_image_encoder(c.encoder, c.encoder_channels, c.coord_conv)

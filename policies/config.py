@@ -194,11 +194,11 @@ class PolicyConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"PolicyConfig.{name} must be a finite number >= 0, got {value!r}")
-        if self.aux_object > 0 and (self.observation != "image" or self.object_dim < 1):
+        if self.aux_object > 0 and self.observation != "image":
             raise ValueError(
                 f"PolicyConfig.aux_object={self.aux_object} regresses the object state from the image: it needs "
-                f"observation='image' and object_dim >= 1, got {self.observation!r} and {self.object_dim}"
-            )
+                f"observation='image', got {self.observation!r} (set aux_object=0)"
+            )  # object_dim comes from the data (the trainer sets it); CamVLALite checks it is set
         if self.crop >= self.image_size // 2:
             raise ValueError(f"PolicyConfig.crop={self.crop} must be < image_size // 2 = {self.image_size // 2}")
         if self.n_action_steps > self.chunk:

@@ -706,7 +706,8 @@ def train(
                 if main:
                     for k, v in last_train.items():
                         writer.add_scalar(k, v, step)
-                    bar.set_postfix(loss=f"{last_train['train/loss']:.4f}", lr=f"{last_train['train/lr']:.2e}")
+                    loss, lr = last_train["train/loss"], last_train["train/lr"]
+                    bar.set_postfix(loss=f"{loss:.4f}", lr=f"{lr:.2e}", refresh=False)  # drawn with the bar
                     logger.info("step %d/%d %s", step, cfg.steps, _format_metrics(last_train))
                 sums, n_sum = {}, 0
             if valid_loader is not None and (step % cfg.eval_every == 0 or step == cfg.steps):

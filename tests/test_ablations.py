@@ -61,6 +61,7 @@ def test_every_job_resolves_to_a_valid_uniquely_named_run(ablation, tmp_path):
     assert len(set(folders)) == len(jobs), f"{ablation}: two jobs write one run folder: {folders}"
 
 
+@pytest.mark.slow  # composes every sweep's jobs
 def test_run_names_are_the_ones_the_report_reads():
     names = {ab: [run_folder(compose_job(ab, job))[1] for job in sweep(ab)] for ab in ABLATIONS}
     assert set(names["variants"]) == set(report_ablations.VARIANTS)

@@ -26,6 +26,7 @@ pytestmark = [
         not (dist.is_available() and dist.is_gloo_available()), reason="needs torch.distributed with gloo"
     ),
     pytest.mark.usefixtures("one_torch_thread"),
+    pytest.mark.slow,  # two processes, each training
 ]
 
 WORKER = Path(__file__).with_name("ddp_worker.py")

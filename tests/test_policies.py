@@ -331,6 +331,7 @@ def synthetic_views(n: int, seed: int, size: int = 32) -> dict:
     }
 
 
+@pytest.mark.slow  # a few hundred optimisation steps
 def test_geometric_head_learns_camera_rotation():
     """Held-out mean rotation error: > 60 deg at initialisation, < 15 deg after 400 steps (~5 s)."""
     torch.manual_seed(0)
@@ -675,5 +676,7 @@ def test_auxiliary_object_loss_trains_the_image_pathway_only_in_training():
     policy.eval().reset(instruction=INSTRUCTIONS[0])
     action = policy.select_action({"image": np.zeros((24, 24, 3), np.uint8), "proprio": np.zeros(8, np.float32)})
     assert action.shape == (7,)
-    with pytest.raises(ValueError, match="aux_object=0.5 regresses the object state"):
-        PolicyConfig.baseline(aux_object=0.5)
+    with pytest.raises(ValueError, match=r"aux_object=0.5 regresses the object state.*object_dim >= 1.*got 0"):
+        CamVLALite(PolicyConfig.baseline(aux_object=0.5))  # the width comes from the data
+    with pytest.raises(ValueError, match=r"aux_object=0.5 .* needs observation='image', got 'state'"):
+        PolicyConfig.preset("state", object_dim=5, aux_object=0.5, instructions=("lift",))

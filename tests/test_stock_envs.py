@@ -20,6 +20,8 @@ from robosuite.wrappers import GymWrapper  # noqa: E402
 
 from wrappers import CameraCentricAction  # noqa: E402
 
+pytestmark = pytest.mark.robosuite
+
 STEPS = 12
 
 

@@ -1,0 +1,71 @@
+"""The competence page: seeds runs (finished or still under way), several roots, paired tests."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+import report_competence  # noqa: E402
+
+VIEWS = [(0.0, True), (5.0, False)]
+
+
+def _run(folder: Path, variant: str, wins: dict[float, list[bool]], seed: int = 0) -> None:
+    """A finished bc.py run: run.json and eval/results.json with per-episode outcomes."""
+    episodes = [
+        {"azimuth_deg": az, "seed": 1_000_000 + j, "success": ok}
+        for az, outcomes in wins.items()
+        for j, ok in enumerate(outcomes)
+    ]
+    per_view = [{"azimuth_deg": az, "seen": seen, "episodes": len(wins[az])} for az, seen in VIEWS]
+    rate = {seen: sum(wins[az]) / len(wins[az]) for az, seen in VIEWS}
+    summary = {"success_seen": rate[True], "success_unseen": rate[False], "success_all": None, "views": 2}
+    summary["rot_err_deg"] = 2.0 if variant == "camvla" else None
+    (folder / "eval").mkdir(parents=True)
+    (folder / "eval" / "results.json").write_text(
+        json.dumps({"summary": summary, "per_view": per_view, "episodes": episodes})
+    )
+    config = {"data": {"train_views": "train15", "n_demos": 100}, "train": {"steps": 12000, "ema": 0.0}, "seed": seed}
+    policy = {"variant": variant, "observation": "image", "keypoint_temperature": 0.1, "learn_temperature": True}
+    (folder / "run.json").write_text(
+        json.dumps({"config": config, "policy": policy, "train": {"selected_step": 12000}})
+    )
+
+
+@pytest.fixture
+def roots(tmp_path):
+    main, exp = tmp_path / "competence" / "Lift_Panda", tmp_path / "exp" / "Lift_Panda"
+    # seed 0: camvla wins 4/4 seen, baseline 2/4; seed 1: both 3/4 on the same placements
+    _run(main / "camvla" / "seed0", "camvla", {0.0: [True] * 4, 5.0: [True, True, False, True]})
+    _run(main / "baseline" / "seed0", "baseline", {0.0: [True, False, True, False], 5.0: [True] * 4})
+    _run(main / "camvla" / "seed1", "camvla", {0.0: [True, True, True, False], 5.0: [True] * 4}, seed=1)
+    _run(main / "baseline" / "seed1", "baseline", {0.0: [True, True, True, False], 5.0: [False] * 4}, seed=1)
+    (main / "baseline" / "seed2" / "train").mkdir(parents=True)  # seed 2 still training: not counted
+    _run(exp / "e1", "camvla", {0.0: [False] * 4, 5.0: [False] * 4})
+    return [main.parent, exp.parent]
+
+
+def test_seeds_under_way_are_aggregated_over_their_finished_seeds(roots):
+    rows = {row["name"]: row for row in report_competence.load_rows(roots[0])}
+    assert sorted(rows) == ["baseline", "camvla"]
+    assert [d.name for d in rows["baseline"]["dirs"]] == ["seed0", "seed1"]
+
+
+def test_page_has_a_table_per_root_and_the_paired_test(roots):
+    text = report_competence.page(roots, [("camvla", "baseline")])
+    assert f"## Runs in `{roots[0]}`" in text and f"## Runs in `{roots[1]}`" in text
+    camvla = next(line for line in text.splitlines() if line.startswith("| camvla |"))
+    # seen: seeds 1.0 and 0.75 -> mean 87.5% +- 17.7 (std of the two seeds)
+    assert "| 2 |" in camvla and "87.5%" in camvla
+    # seen episodes pair seed k with seed k: camvla-only wins 2 (seed 0, placements 1 and 3), baseline-only 0
+    seen = next(line for line in text.splitlines() if line.startswith("| camvla | baseline | seen |"))
+    assert seen.split("|")[4:7] == [" 8 ", " 2 ", " 0 "]
+    assert seen.strip().endswith("| 0.5 |")  # exact McNemar: 2 vs 0 discordant, p = 2 * 0.5^2
+
+
+def test_page_without_runs_is_none(tmp_path):
+    assert report_competence.page([tmp_path / "nothing"]) is None
