@@ -300,7 +300,7 @@ def _make_eval_env(spec, policy, cfg: EvalConfig, instruction: str | None = None
         ``hand_eye="predicted"``, executed): ``policy`` itself unless ``cfg.hand_eye_policy`` is set.
     """
     predictor = policy
-    from wrappers import CameraCentricAction, CameraFrameProprio, RandomizeCameraExtrinsics
+    from wrappers.stack import camera_stack
 
     pc = policy.config
     env = spec.make(
@@ -310,14 +310,12 @@ def _make_eval_env(spec, policy, cfg: EvalConfig, instruction: str | None = None
         terminate_on_success=True,
         object_obs=pc.observation == "state",  # the privileged bound reads obs["object"] (and ignores the image)
     )
-    env = RandomizeCameraExtrinsics(env, cfg.grid(), pivot=cfg.pivot, drift=cfg.drifting_camera())
-    if pc.state_frame == "camera":
-        env = CameraFrameProprio(env)
+    hand_eye, noise_deg = None, None
     if pc.action_frame == "camera":
-        source = cfg.hand_eye
-        if source == "policy":
-            source = "predicted" if pc.hand_eye == "predicted" else "ground_truth"
-        if source == "predicted":
+        hand_eye = cfg.hand_eye
+        if hand_eye == "policy":
+            hand_eye = "predicted" if pc.hand_eye == "predicted" else "ground_truth"
+        if hand_eye == "predicted":
             if cfg.hand_eye_policy is not None:  # e.g. the frozen BC head a PPO-tuned policy trained with
                 from policies.camvla_lite import CamVLALite
 
@@ -325,15 +323,23 @@ def _make_eval_env(spec, policy, cfg: EvalConfig, instruction: str | None = None
                 predictor.reset(instruction)
             if predictor.geometric_head is None:
                 raise ValueError(f"hand_eye='predicted' but variant {predictor.config.variant!r} has no geometric head")
-            env = CameraCentricAction(env, hand_eye=predictor.predict_hand_eye)
-        elif source == "noisy":
-            env = CameraCentricAction(env, hand_eye="noisy", noise_deg=cfg.noise_deg)
-        else:
-            env = CameraCentricAction(env, hand_eye="ground_truth")
+            hand_eye = predictor.predict_hand_eye
+        elif hand_eye == "noisy":
+            noise_deg = cfg.noise_deg
     elif cfg.hand_eye != "policy":
         raise ValueError(
             f"hand_eye={cfg.hand_eye!r} needs a camera-frame policy; {pc.variant!r} acts in the base frame"
         )
+    env = camera_stack(
+        env,
+        cfg.grid(),
+        pivot=cfg.pivot,
+        drift=cfg.drifting_camera(),
+        state_frame=pc.state_frame,
+        action_frame=pc.action_frame,
+        hand_eye=hand_eye,
+        noise_deg=noise_deg,
+    )
     return env, predictor
 
 

@@ -26,7 +26,7 @@ from tqdm import tqdm  # noqa: E402
 import camvla_suite  # noqa: E402
 from camvla_suite import geometry  # noqa: E402
 from camvla_suite.logs import setup_logging  # noqa: E402
-from wrappers import CameraCentricAction, RandomizeCameraExtrinsics  # noqa: E402
+from wrappers.stack import camera_stack  # noqa: E402
 
 log = logging.getLogger("demo")
 
@@ -56,10 +56,8 @@ def main(argv=None) -> Path:
     setup_logging()
 
     env = camvla_suite.make_env(args.task, robot=args.robot, image_size=args.size, render_size=args.video_size)
-    env = RandomizeCameraExtrinsics(
-        env, views=camvla_suite.ViewGrid([camvla_suite.View(azimuth_deg=a) for a in args.views])
-    )
-    env = CameraCentricAction(env, hand_eye="ground_truth")
+    views = camvla_suite.ViewGrid([camvla_suite.View(azimuth_deg=a) for a in args.views])
+    env = camera_stack(env, views, action_frame="camera", hand_eye="ground_truth")
     rng = np.random.default_rng(args.seed)
     args.out.mkdir(parents=True, exist_ok=True)
     frames, sheet = [], []

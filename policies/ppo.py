@@ -138,7 +138,7 @@ class _EnvFactory:
 
         from camvla_suite.envs import make_env
         from camvla_suite.views import ViewGrid
-        from wrappers import CameraCentricAction, CameraFrameProprio, RandomizeCameraExtrinsics
+        from wrappers.stack import camera_stack
 
         torch.set_num_threads(1)
         c = self.cfg
@@ -153,18 +153,19 @@ class _EnvFactory:
             seed=c.env_seed,
             reward_shaping=c.reward_shaping,
         )
-        env = RandomizeCameraExtrinsics(env, ViewGrid.named(c.views))
-        if self.train_frame == "camera":  # the policy's proprio frame (the star variants)
-            env = CameraFrameProprio(env)
+        hand_eye = None
         if c.action_frame == "camera":
+            hand_eye = "ground_truth"
             if c.hand_eye == "predicted":
                 from policies.camvla_lite import CamVLALite
 
                 head = CamVLALite.load(c.init).eval()  # frozen: see the module docstring
                 head.reset(self.instruction)
-                env = CameraCentricAction(env, hand_eye=head.predict_hand_eye)
-            else:
-                env = CameraCentricAction(env, hand_eye="ground_truth")
+                hand_eye = head.predict_hand_eye
+        # the proprio frame is the policy's (the star variants read it in the camera frame)
+        env = camera_stack(
+            env, ViewGrid.named(c.views), state_frame=self.train_frame, action_frame=c.action_frame, hand_eye=hand_eye
+        )
         env = Monitor(env)
         env.reset(seed=c.seed * 1000 + self.rank)
         return env

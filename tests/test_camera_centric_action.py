@@ -191,3 +191,24 @@ def test_rejects_wrong_action_space():
     env.action_space = gym.spaces.Box(-1.0, 1.0, (8,), np.float32)
     with pytest.raises(ValueError, match=r"shape \(7,\)"):
         CameraCentricAction(env)
+
+
+@pytest.mark.robosuite
+def test_camera_stack_order_and_refusals():
+    import camvla_suite
+    from wrappers import CameraCentricAction, CameraFrameProprio, RandomizeCameraExtrinsics
+    from wrappers.stack import camera_stack
+
+    grid = camvla_suite.ViewGrid.train(45)
+    env = camvla_suite.make_env("Lift", image_size=16)
+    stacked = camera_stack(env, grid, state_frame="camera", action_frame="camera", hand_eye="noisy", noise_deg=5.0)
+    layers = [type(stacked), type(stacked.env), type(stacked.env.env)]
+    assert layers == [CameraCentricAction, CameraFrameProprio, RandomizeCameraExtrinsics]
+    assert stacked.hand_eye.noise_deg == 5.0
+    with pytest.raises(ValueError, match="hand_eye='ground_truth' is for camera-frame actions"):
+        camera_stack(env, grid, hand_eye="ground_truth")
+    with pytest.raises(ValueError, match="action_frame='camera' needs a hand-eye source"):
+        camera_stack(env, grid, action_frame="camera")
+    with pytest.raises(ValueError, match="state_frame must be one of"):
+        camera_stack(env, grid, state_frame="world")
+    env.close()

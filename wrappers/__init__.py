@@ -5,6 +5,7 @@
 - :class:`RandomizeCameraExtrinsics`: a new camera view per episode, or a drifting camera.
 - :class:`CameraCentricAction`: the policy acts in the camera frame; composed with a hand-eye source.
 - :class:`CameraFrameProprio`: end-effector proprio expressed in the camera frame.
+- :func:`wrappers.stack.camera_stack`: the stack evaluation, PPO and the demo build, in one order.
 """
 
 import os
