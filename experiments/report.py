@@ -39,11 +39,8 @@ matplotlib.use("Agg")
 import report_ablations as ablations  # noqa: E402
 import report_competence  # noqa: E402
 
+from camvla_suite.stats import format_rate  # noqa: E402
 from evaluation import format_table, plot_success_vs_azimuth  # noqa: E402
-
-
-def _pct(x) -> str:
-    return "n/a" if x is None else f"{100 * x:.1f}"
 
 
 def load_bc(root: Path) -> dict[str, list[dict]]:
@@ -74,26 +71,16 @@ def load_ppo(root: Path) -> dict[str, list[dict]]:
 
 
 def drop_table(results: list[dict]) -> str:
-    """Paper Table 5: one row per training interval, seen / unseen / drop per variant."""
-    names = [r["policy"]["label"] for r in results]
-    head = "| interval | " + " | ".join(f"{n} seen | {n} unseen | {n} drop" for n in names) + " |"
-    lines = [head, "|---|" + "---|---|---|" * len(names)]
+    """Paper Table 5, one row per run: the relative drop inside each training interval
+    ``(max(S_a1, S_a2) - S_unseen) / max(S_a1, S_a2)`` and their mean."""
     intervals = [tuple(d["interval"]) for d in results[0]["relative_drops"]]
-    by = [{tuple(d["interval"]): d for d in r["relative_drops"]} for r in results]
-    for interval in intervals:
-        cells = []
-        for table in by:
-            d = table.get(interval)
-            cells += ["n/a"] * 3 if d is None else [_pct(d["seen"]), _pct(d["unseen"]), _pct(d["drop"])]
-        lines.append(f"| [{interval[0]:+.0f}, {interval[1]:+.0f}] | " + " | ".join(cells) + " |")
-    mean = []
+    head = "| run | mean drop | " + " | ".join(f"[{a:+.0f}, {b:+.0f}]" for a, b in intervals) + " |"
+    lines = [head, "|---|---|" + "---|" * len(intervals)]
     for r in results:
-        s = r["summary"]
-        rows = r["relative_drops"]
-        seen = sum(d["seen"] for d in rows) / len(rows) if rows else None
-        unseen = sum(d["unseen"] for d in rows) / len(rows) if rows else None
-        mean += [_pct(seen), _pct(unseen), _pct(s["relative_drop_mean"])]
-    lines.append("| **mean** | " + " | ".join(mean) + " |")
+        drops = {tuple(d["interval"]): d["drop"] for d in r["relative_drops"]}
+        cells = [format_rate(drops.get(interval)) for interval in intervals]
+        name = r["policy"]["label"]
+        lines.append(f"| {name} | **{format_rate(r['summary']['relative_drop_mean'])}** | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -165,7 +152,7 @@ def ppo_table(entries: list[dict]) -> str:
         return (
             "n/a"
             if res is None
-            else f"{_pct(res['summary']['success_seen'])}% / {_pct(res['summary']['success_unseen'])}%"
+            else f"{format_rate(res['summary']['success_seen'])} / {format_rate(res['summary']['success_unseen'])}"
         )
 
     for e in entries:

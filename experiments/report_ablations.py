@@ -18,6 +18,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from camvla_suite.stats import format_rate
+
 VARIANTS = ("baseline", "camvla", "camvla_dagger", "camvla_star", "camvla_ddagger")
 DENSITY_VARIANTS = ("baseline", "camvla", "camvla_dagger")
 INTERVALS = (15, 30, 45)
@@ -61,10 +63,6 @@ HEAD_NOTE = (
     "rot / trans err: the geometric head's prediction against info['T_base_cam'] along the rollouts, "
     "also when the executed rotation is the ground truth (dagger variants)."
 )
-
-
-def pct(x) -> str:
-    return "n/a" if x is None else f"{100 * x:.1f}%"
 
 
 def num(x, fmt: str = ".2f") -> str:
@@ -154,9 +152,9 @@ def variants_page(bc: dict[str, Runs], out: Path, plot_success) -> str | None:
                     p.get("state_frame", "base"),
                     p["action_frame"],
                     p["hand_eye_at_execution"],
-                    pct(s["success_seen"]),
-                    pct(s["success_unseen"]),
-                    pct(s["relative_drop_mean"]),
+                    format_rate(s["success_seen"]),
+                    format_rate(s["success_unseen"]),
+                    format_rate(s["relative_drop_mean"]),
                     num(s["rot_err_deg"]),
                     num(s["trans_err_cm"]),
                 ]
@@ -195,9 +193,9 @@ def density_page(bc: dict[str, Runs], out: Path, drop_table) -> str | None:
                     [
                         f"{interval} deg",
                         v,
-                        pct(s["success_seen"]),
-                        pct(s["success_unseen"]),
-                        pct(s["relative_drop_mean"]),
+                        format_rate(s["success_seen"]),
+                        format_rate(s["success_unseen"]),
+                        format_rate(s["relative_drop_mean"]),
                         num(s["rot_err_deg"]),
                         num(s["trans_err_cm"]),
                     ]
@@ -244,9 +242,9 @@ def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
             series[v].append(None if r is None else r["summary"]["success_unseen"])
             if r is None:
                 missing.append(f"{task}/{v}")
-        rows.append([task, *(pct(series[v][-1]) for v in series)])
+        rows.append([task, *(format_rate(series[v][-1]) for v in series)])
     means = [[x for x in series[v] if x is not None] for v in series]
-    rows.append(["**mean (tasks run)**", *(pct(np.mean(m)) if m else "n/a" for m in means)])
+    rows.append(["**mean (tasks run)**", *(format_rate(np.mean(m)) if m else "n/a" for m in means)])
 
     def draw(axes):
         _bars(axes[0], list(TASKS), series, "success on unseen views (%)")
@@ -273,7 +271,7 @@ def noise_page(noise: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
         success = [mean_success(r) for r in sweep]
         refs = {name: bc.get(group, {}).get(name) for name in ("baseline", "camvla")}
         refs = {n: matched_success(r, sweep[0]) for n, r in refs.items() if r is not None}
-        rows = [[f"{d:g}", pct(s)] for d, s in zip(levels, success, strict=True)]
+        rows = [[f"{d:g}", format_rate(s)] for d, s in zip(levels, success, strict=True)]
         eps = len(sweep[0]["episodes"])
         views = sweep[0]["summary"]["views"]
 
@@ -290,7 +288,7 @@ def noise_page(noise: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
             ax.set_ylim(0, 100)
 
         plot = figure(out / f"noise_{group}.png", 1, draw, f"{group}: {views} views x {eps // views} episodes", 8)
-        ref_text = ", ".join(f"{n} {pct(v)}" for n, v in refs.items() if v is not None)
+        ref_text = ", ".join(f"{n} {format_rate(v)}" for n, v in refs.items() if v is not None)
         lines += [
             f"## {group}",
             "",
@@ -322,8 +320,8 @@ def pose_features_page(bc: dict[str, Runs], out: Path) -> str | None:
                     "rotation only" if "rotonly" in name else "6-DoF",
                     "fused" if "fused" in name else "encoder",
                     "yes" if "detach" in name else "no",
-                    pct(s["success_seen"]),
-                    pct(s["success_unseen"]),
+                    format_rate(s["success_seen"]),
+                    format_rate(s["success_unseen"]),
                     num(s["rot_err_deg"]),
                     num(s["trans_err_cm"]),
                 ]
@@ -374,10 +372,10 @@ def drift_page(drift: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
             rows.append(
                 [
                     name,
-                    pct(still[0]),
-                    pct(still[1]),
-                    pct(s["success_seen"]),
-                    pct(s["success_unseen"]),
+                    format_rate(still[0]),
+                    format_rate(still[1]),
+                    format_rate(s["success_seen"]),
+                    format_rate(s["success_unseen"]),
                     num(s["rot_err_deg"]),
                 ]
             )
@@ -442,7 +440,7 @@ def off_orbit_page(off: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str 
             like = next((runs[f"{name}-{g}"] for g in OFF_ORBIT if f"{name}-{g}" in runs), None)
             static = bc.get(group, {}).get(name)
             on = None if like is None or static is None else matched_success(static, like)
-            cells.append(pct(on))
+            cells.append(format_rate(on))
             values.append(on)
             for grid in OFF_ORBIT:
                 r = runs.get(f"{name}-{grid}")
@@ -454,7 +452,7 @@ def off_orbit_page(off: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str 
                     if r is None or r["summary"]["rot_err_deg"] is None
                     else f" ({r['summary']['rot_err_deg']:.1f} deg)"
                 )
-                cells.append(pct(value) + err)
+                cells.append(format_rate(value) + err)
                 values.append(value)
             rows.append(cells)
             series[name] = values

@@ -71,7 +71,9 @@ def test_report_from_fake_runs(tmp_path):
     baseline_row = "| baseline | none | 100.0% [83.9, 100.0] | 50.0% [33.6, 66.4] | 50.0% |"
     assert page.index(baseline_row) < page.index("| camvla | predicted | 75.0% [")
     # Table 5: the baseline drops by half inside every interval, CamVLA not at all
-    assert "| [-90, -45] | 100.0 | 50.0 | 50.0 | 75.0 | 75.0 | 0.0 |" in page
+    assert "| run | mean drop | [-90, -45] | [-45, +0] | [+0, +45] | [+45, +90] |" in page
+    assert "| baseline | **50.0%** | 50.0% | 50.0% | 50.0% | 50.0% |" in page
+    assert "| camvla | **0.0%** | 0.0% | 0.0% | 0.0% | 0.0% |" in page
     assert "| camera_bc | camera | 50.0% / 50.0% | n/a | 75.0% / 75.0% | 1024 |" in page
     assert "| camera_bc | 50.0% | 25.0% | 75.0% |" in page  # more placements, all episodes pooled
     # no ablation has run: each page says so, with the command that runs it
