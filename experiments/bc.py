@@ -408,10 +408,8 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages: dic
         source = Path(json.loads((run_dir / "train" / "reused.json").read_text())["from"])
     elif (
         cfg.reuse_training
-        # the object-state width comes from the data: runs that need it (the state bound, the
-        # auxiliary object loss) are never reused
+        # the state bound's config is incomplete until the data gives its object-state width
         and cfg.policy.observation == "image"
-        and not cfg.policy.aux_object
         and not resume
         and not (run_dir / "train" / POLICY_NAME).is_file()
     ):

@@ -82,7 +82,7 @@ def test_the_noise_sweep_perturbs_the_ground_truth_rotation(tmp_path):
     cfg = compose_job("noise", ["eval.noise_deg=7"])
     assert bc.variant_name(OmegaConf.to_container(cfg.policy)) == "camvla_dagger"
     ev = bc.eval_config(cfg, tmp_path)
-    assert (ev.hand_eye, ev.noise_deg, ev.views, ev.episodes) == ("noisy", 7.0, "train30", 5)
+    assert (ev.hand_eye, ev.noise_deg, ev.views, ev.episodes) == ("noisy", 7.0, "train30", 15)
 
 
 @pytest.mark.skipif(importlib.util.find_spec("hydra_plugins.hydra_submitit_launcher") is None, reason="no submitit")

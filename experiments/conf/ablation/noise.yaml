@@ -1,7 +1,7 @@
 # @package _global_
 # Supplement: success vs hand-eye rotation noise. CamVLA's weights executed with the ground-truth
 # rotation perturbed by exactly noise_deg about a random axis, re-sampled every step. The 7 views of
-# the 30-deg grid x 5 episodes per level; the baseline's level comes from its own run on the same
+# the 30-deg grid x 15 episodes per level (105 rollouts); the baseline's level comes from its own run on the same
 # views and episodes (the evaluation seeds are shared).
 #   python experiments/bc.py -m +ablation=noise
 skip_done: true
@@ -10,7 +10,7 @@ out_root: outputs/ablations/noise
 eval:
   hand_eye: noisy
   views: train30
-  episodes: 5
+  episodes: 15
   videos: 0
 hydra:
   sweeper:
