@@ -38,7 +38,7 @@ def main(argv=None) -> dict:
 
     import torch
 
-    from camvla_suite.data.dataset import DemoDataset
+    from camvla_suite.data.dataset import DemoDataset, collate
     from camvla_suite.data.demos import collect_demos, open_demos, read_spec
     from camvla_suite.data.render import render_demo, render_views
     from camvla_suite.envs import make_orbit
@@ -84,7 +84,9 @@ def main(argv=None) -> dict:
     rates = {}
     for name, in_memory, workers in (("lazy", False, args.workers), ("in_memory", True, 0)):
         ds = DemoDataset(path, split="all", in_memory=in_memory, chunk=10, action_frame="camera")
-        loader = torch.utils.data.DataLoader(ds, batch_size=args.batch_size, shuffle=True, num_workers=workers)
+        loader = torch.utils.data.DataLoader(
+            ds, batch_size=args.batch_size, shuffle=True, num_workers=workers, collate_fn=collate
+        )
         for _ in loader:  # warm-up epoch (worker start-up, file opening)
             pass
         start, n = time.perf_counter(), 0

@@ -33,13 +33,13 @@ def offline_errors(policy, demos: str, views: list[str], state_frame: str, batch
     import torch
 
     from camvla_suite import geometry
-    from camvla_suite.data.dataset import DemoDataset
+    from camvla_suite.data.dataset import DemoDataset, collate
 
     rows = []
     for view in views:
         ds = DemoDataset(demos, [view], chunk=policy.config.chunk, state_frame=state_frame, split="valid")
         rot, trans = [], []
-        loader = torch.utils.data.DataLoader(ds, batch_size=batch_size)
+        loader = torch.utils.data.DataLoader(ds, batch_size=batch_size, collate_fn=collate)  # batched gathers
         for batch in loader:
             out = policy.predict(batch)
             R_gt = batch["T_base_cam"][:, :3, :3].double().numpy()
