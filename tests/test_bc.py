@@ -89,6 +89,13 @@ def test_bc_debug_runs_end_to_end_and_resumes(tmp_path):
     assert [r["seen"] for r in res["per_view"]] == [True, False]  # 30 deg is unseen for the train45 run
     assert res["env"]["task"] == "Lift" and res["instruction"] == "lift the red cube"
 
+    # hand_eye_error.py on the run: offline error per training view (held-out frames) next to closed loop
+    cmd = [sys.executable, str(ROOT / "experiments" / "hand_eye_error.py"), str(run)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = (run / "eval" / "hand_eye_error.csv").read_text().splitlines()
+    assert len(rows) == 1 + 5 and (run / "eval" / "hand_eye_error.png").stat().st_size > 5000  # header + train45
+
 
 @pytest.mark.robosuite
 def test_bc_debug_baseline(tmp_path):
