@@ -1,4 +1,4 @@
-# python experiments/bc.py env=Lift                      (the default run: ~35 min on a 2-core CPU)
+# python experiments/bc.py env=Lift                      (the default run: 42 min from a fresh clone on 2 cores)
 # python experiments/bc.py env=Lift policy=baseline
 # python experiments/bc.py env=Lift policy.hand_eye=ground_truth     (CamVLA-dagger)
 # python experiments/bc.py env=Lift policy.state_frame=camera        (CamVLA-star)
@@ -33,7 +33,7 @@ data:
   in_memory: true       # load every image into RAM (13 views x 100 demos at 84 px ~ 1.2 GB)
 
 train:
-  steps: 12000          # ~22 min on 2 cores in bf16; the image pathway needs them (see reports/competence.md)
+  steps: 12000          # ~33 min on 2 cores in bf16 (with selection); the image pathway needs them (docs/competence.md)
   batch_size: 64        # global batch (split over DDP processes)
   lr: 3.0e-4
   weight_decay: 1.0e-4
