@@ -181,10 +181,10 @@ def main(argv=None) -> dict:
 
     import torch
 
-    from policies.precision import cpu_has_amx, resolve_precision
+    from policies.precision import cpu_has_amx, is_glibc, resolve_precision
 
     chosen = resolve_precision("auto", torch.device("cpu"))
-    keeps = _glibc()  # training calls keep_freed_memory() on a CPU; it takes effect on glibc only
+    keeps = is_glibc()  # training calls keep_freed_memory() on a CPU; it takes effect on glibc only
     path = f"{chosen}+keep" if keeps else chosen  # what training does on this machine
     paths = {"fp32": ("fp32", False), "fp32+keep": ("fp32", True), path: (chosen, keeps)}
     if not keeps:
@@ -232,12 +232,6 @@ def main(argv=None) -> dict:
     if args.json:
         write_json(args.json, result)
     return result
-
-
-def _glibc() -> bool:
-    import platform
-
-    return platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
 
 
 if __name__ == "__main__":

@@ -5,7 +5,8 @@ factory, rendering, experts, data) <- ``wrappers`` <- ``policies`` <- ``evaluati
 ``experiments/`` (``tests/test_layers.py`` checks it).
 """
 
-from evaluation.harness import (
+from evaluation import harness
+from evaluation.harness import (  # noqa: F401 - the public API, listed once in harness.__all__
     EVAL_SEED,
     EvalConfig,
     evaluate,
@@ -15,12 +16,4 @@ from evaluation.harness import (
     summarize,
 )
 
-__all__ = [
-    "EVAL_SEED",
-    "EvalConfig",
-    "evaluate",
-    "format_table",
-    "plot_success_vs_azimuth",
-    "relative_drops",
-    "summarize",
-]
+__all__ = harness.__all__

@@ -63,6 +63,13 @@ def resolve_precision(precision: str, device: torch.device) -> str:
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
 
 
+def is_glibc() -> bool:
+    """Linux with glibc: where :func:`keep_freed_memory` takes effect."""
+    import platform
+
+    return platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
+
+
 @functools.lru_cache(maxsize=1)
 def keep_freed_memory() -> bool:
     """Let glibc's allocator keep and reuse freed blocks instead of returning them to the kernel.
@@ -76,9 +83,8 @@ def keep_freed_memory() -> bool:
     """
     import ctypes
     import ctypes.util
-    import platform
 
-    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+    if not is_glibc():
         return False
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
