@@ -52,14 +52,14 @@ from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 from tqdm import tqdm
 
-from camvla_suite.experts import INSTRUCTIONS
 from camvla_suite.geometry import axis_angle_to_matrix_torch
 from camvla_suite.logs import setup_logging, write_json
+from camvla_suite.tasks import get_task
 from policies import CamVLALite, PolicyConfig
 
 log = logging.getLogger("policy_latency")
 
-COMPONENTS = ("encoder", "pool", "language", "trunk", "action_head", "geometric_head")
+COMPONENTS = ("encoder", "pool", "language", "trunk", "action_head", "geometric_head", "object_head")
 #: Distinct observations cycled through by the timing loops (an env returns a new one each step).
 OBS_POOL = 16
 
@@ -81,7 +81,8 @@ def build_policy(preset: str, checkpoint: Path | None, args: argparse.Namespace)
                 args.image_size,
             )
     else:
-        overrides: dict[str, Any] = {"image_size": args.image_size, "language": args.language}
+        # the auxiliary object head (training only) needs the data's object-state width; Lift's is 10
+        overrides: dict[str, Any] = {"image_size": args.image_size, "language": args.language, "object_dim": 10}
         if args.language == "learned":
             overrides["instructions"] = (args.instruction,)
         policy = CamVLALite(PolicyConfig.preset(preset, **overrides))
@@ -336,7 +337,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--steps", type=int, default=200, help="timed calls per round and policy, for each measure")
     parser.add_argument("--warmup", type=int, default=20, help="untimed calls per policy first")
     parser.add_argument("--language", choices=("minilm", "learned"), default="minilm", help="random-init policies")
-    parser.add_argument("--instruction", default=INSTRUCTIONS["Lift"])
+    parser.add_argument("--instruction", default=get_task("Lift").instruction)
     parser.add_argument("--checkpoint-baseline", type=Path, default=None, help="CamVLALite.save file")
     parser.add_argument("--checkpoint-camvla", type=Path, default=None, help="CamVLALite.save file")
     parser.add_argument("--seed", type=int, default=0, help="torch seed of the random init")

@@ -31,6 +31,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from camvla_suite.logs import setup_logging, write_json  # noqa: E402
 
+OBJECT_DIM = 10  # Lift's object state: what the default recipe's auxiliary object head regresses
+
 
 class _Synthetic:
     """Samples in DemoDataset's format (random images and labels): the step's cost, not learning."""
@@ -43,6 +45,7 @@ class _Synthetic:
         self.proprio = rng.normal(size=(n, 8)).astype(np.float32)
         self.action = rng.normal(size=(n, chunk, 7)).astype(np.float32)
         self.hand_eye = rng.normal(size=(n, 6)).astype(np.float32)
+        self.object = rng.normal(size=(n, OBJECT_DIM)).astype(np.float32)  # the auxiliary loss's target
 
     def __len__(self):
         return len(self.images)
@@ -57,6 +60,7 @@ class _Synthetic:
             "action_is_pad": torch.zeros(len(self.action[i]), dtype=torch.bool),
             "tau": torch.from_numpy(self.hand_eye[i, :3]),
             "omega": torch.from_numpy(self.hand_eye[i, 3:]),
+            "object": torch.from_numpy(self.object[i]),
             "instruction": "lift the cube",
         }
 
@@ -65,7 +69,9 @@ def _policy(variant: str, size: int):
     from policies import CamVLALite, PolicyConfig
 
     return CamVLALite(
-        PolicyConfig.preset(variant, language="learned", instructions=("lift the cube",), image_size=size)
+        PolicyConfig.preset(
+            variant, language="learned", instructions=("lift the cube",), image_size=size, object_dim=OBJECT_DIM
+        )
     )
 
 
@@ -208,9 +214,7 @@ def main(argv=None) -> dict:
         "training_path": path,
         "train_samples_per_s": med,
         "train_ratio": med[path] / med["fp32"],
-        "train_ratio_precision_only": (
-            med[path] / med["fp32+keep"] if "fp32+keep" in med else med[path] / med["fp32"]
-        ),
+        "train_ratio_precision_only": (med[path] / med["fp32+keep"] if "fp32+keep" in med else med[path] / med["fp32"]),
         "train_rounds": train,
         "rollout_env_steps_per_s": med_roll,
         "rollout_ratio": med_roll[chosen] / med_roll["fp32"],

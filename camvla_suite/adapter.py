@@ -13,7 +13,7 @@ into float boxes. This adapter fixes each of those:
   the task's object state;
 - images are rendered by the adapter after the control step, from the post-step state (``forward``
   first), so an image can be reproduced exactly by replaying the saved simulator state;
-- cameras can be moved in place (:meth:`set_camera_pose`); the move survives hard resets;
+- cameras can be moved in place (:meth:`set_camera_pose`, :class:`CameraRig`); the move survives hard resets;
 - ``info`` carries ``T_base_cam`` (4x4, OpenCV camera axes) and ``intrinsics`` (3x3) of the
   observing camera, ``success`` and ``is_success`` (the key SB3 reads).
 
@@ -101,8 +101,8 @@ class RobosuiteAdapter(gym.Env):
         self.render_mode = "rgb_array"
         self.metadata = {**self.metadata, "render_fps": float(rs_env.control_freq)}
         self._arm = rs_env.robots[0].arms[0]
-        self._camera_overrides: dict[str, tuple[np.ndarray, np.ndarray, float | None]] = {}
-        self._canonical = {name: self._read_camera_model(name) for name in known}
+        #: Moves world-fixed cameras and keeps them moved across resets.
+        self.rig = CameraRig(rs_env)
         self._step_count = 0
         self._last_images: dict[str, np.ndarray] = {}
 
@@ -127,7 +127,7 @@ class RobosuiteAdapter(gym.Env):
             # state in place so every holder of the reference is re-seeded.
             self.rs_env.rng.bit_generator.state = np.random.default_rng(seed).bit_generator.state
         self.rs_env.reset()
-        self._apply_camera_overrides()  # a hard reset rebuilt the model and lost them
+        self.rig.apply()  # a hard reset rebuilt the model and lost the moves
         self._step_count = 0
         return self._observe(), self._info(success=bool(self.rs_env._check_success()))
 
@@ -202,39 +202,21 @@ class RobosuiteAdapter(gym.Env):
 
     def canonical_camera_pose(self, camera: str | None = None) -> tuple[np.ndarray, float]:
         """The camera's pose as the task built it (before any move): ``(T_world_cam, fovy_deg)``."""
-        pos, R_mj, fovy = self._canonical[camera or self.camera]
-        return geometry.make_pose(geometry.mujoco_to_opencv_rotation(R_mj), pos), fovy
+        return self.rig.canonical_pose(camera or self.camera)
 
     def set_camera_pose(self, T_world_cam: np.ndarray, fovy_deg: float | None = None, camera: str | None = None):
-        """Move a world-fixed camera in place (model ``cam_pos``/``cam_quat``/``cam_fovy``, then forward).
-
-        The move is kept and re-applied after every reset (a hard reset rebuilds the model).
+        """Move a world-fixed camera in place (:meth:`CameraRig.set_pose`); the move survives resets.
 
         Args:
             T_world_cam: (4, 4) camera pose in the world, OpenCV axes.
             fovy_deg: vertical field of view; unchanged when None.
             camera: camera name (default: the observing camera).
-
-        Raises:
-            ValueError: bad pose, fovy outside (0, 180), or a camera attached to a moving body.
         """
-        name = camera or self.camera
-        T_world_cam = np.asarray(T_world_cam, dtype=np.float64)
-        if T_world_cam.shape != (4, 4) or not np.all(np.isfinite(T_world_cam)):
-            raise ValueError(f"T_world_cam must be a finite (4, 4) array, got shape {T_world_cam.shape}")
-        geometry.check_rotation(T_world_cam[:3, :3], "T_world_cam rotation")
-        if fovy_deg is not None and not 0.0 < float(fovy_deg) < 180.0:
-            raise ValueError(f"fovy_deg must be in (0, 180), got {fovy_deg}")
-        R_mj = geometry.opencv_to_mujoco_rotation(T_world_cam[:3, :3])
-        self._camera_overrides[name] = (T_world_cam[:3, 3].copy(), R_mj, None if fovy_deg is None else float(fovy_deg))
-        self._apply_camera_overrides(name)
+        self.rig.set_pose(camera or self.camera, T_world_cam, fovy_deg)
 
     def restore_camera(self, camera: str | None = None):
         """Put a moved camera back where the task built it."""
-        name = camera or self.camera
-        self._camera_overrides.pop(name, None)
-        pos, R_mj, fovy = self._canonical[name]
-        self._write_camera_model(name, pos, R_mj, fovy)
+        self.rig.restore(camera or self.camera)
 
     def render_camera(self, camera: str, size: tuple[int, int] | None = None, segmentation: bool = False):
         """Render a camera now: uint8 (H, W, 3) RGB, top-down rows (the one place images are flipped).
@@ -287,14 +269,94 @@ class RobosuiteAdapter(gym.Env):
             info["intrinsics"] = self.intrinsics()
         return info
 
-    def _read_camera_model(self, name: str) -> tuple[np.ndarray, np.ndarray, float]:
-        model = self.sim.model
+
+class CameraRig:
+    """The world-fixed cameras of a robosuite env, movable in place and kept moved across resets.
+
+    A move writes the model's ``cam_pos`` / ``cam_quat`` / ``cam_fovy`` (then ``forward``). robosuite's
+    hard reset rebuilds the model from XML and loses it: :class:`RobosuiteAdapter` calls :meth:`apply`
+    after each reset; for a stock env (robosuite's ``GymWrapper`` or a raw env, whose reset renders the
+    first observation itself) :meth:`keep_across_resets` re-applies the moves inside robosuite's reset,
+    after the model is rebuilt and before the observation is rendered.
+
+    Args:
+        rs_env: the robosuite env.
+    """
+
+    def __init__(self, rs_env):
+        self.rs_env = rs_env
+        model = rs_env.sim.model
+        #: ``name -> (cam_pos, R_mujoco, fovy)`` as the task built each camera.
+        self._canonical = {name: self._read(name) for name in model.camera_names}
+        self._moves: dict[str, tuple[np.ndarray, np.ndarray, float | None]] = {}
+        self._hooked = False
+
+    def canonical_pose(self, camera: str) -> tuple[np.ndarray, float]:
+        """``(T_world_cam, fovy_deg)`` of a camera as the task built it (OpenCV axes).
+
+        Raises:
+            ValueError: an unknown camera.
+        """
+        pos, R_mj, fovy = self._canonical[self._known(camera)]
+        return geometry.make_pose(geometry.mujoco_to_opencv_rotation(R_mj), pos), fovy
+
+    def set_pose(self, camera: str, T_world_cam: np.ndarray, fovy_deg: float | None = None) -> None:
+        """Move ``camera`` to ``T_world_cam`` (4, 4, OpenCV axes) and, if given, ``fovy_deg``.
+
+        Raises:
+            ValueError: an unknown camera, a bad pose, fovy outside (0, 180), or a camera attached
+                to a moving body.
+        """
+        name = self._known(camera)
+        T_world_cam = np.asarray(T_world_cam, dtype=np.float64)
+        if T_world_cam.shape != (4, 4) or not np.all(np.isfinite(T_world_cam)):
+            raise ValueError(f"T_world_cam must be a finite (4, 4) array, got shape {T_world_cam.shape}")
+        geometry.check_rotation(T_world_cam[:3, :3], "T_world_cam rotation")
+        if fovy_deg is not None and not 0.0 < float(fovy_deg) < 180.0:
+            raise ValueError(f"fovy_deg must be in (0, 180), got {fovy_deg}")
+        R_mj = geometry.opencv_to_mujoco_rotation(T_world_cam[:3, :3])
+        self._moves[name] = (T_world_cam[:3, 3].copy(), R_mj, None if fovy_deg is None else float(fovy_deg))
+        self._write(name, *self._moves[name])
+
+    def restore(self, camera: str) -> None:
+        """Put a moved camera back where the task built it."""
+        name = self._known(camera)
+        self._moves.pop(name, None)
+        self._write(name, *self._canonical[name])
+
+    def apply(self) -> None:
+        """Write every move into the current model again (after a hard reset rebuilt it)."""
+        for name, move in self._moves.items():
+            self._write(name, *move)
+
+    def keep_across_resets(self) -> None:
+        """Re-apply the moves inside every ``rs_env.reset()``, right after robosuite's
+        ``_reset_internal`` (the model is rebuilt by then; the observation is not rendered yet)."""
+        if self._hooked:
+            return
+        reset_internal = self.rs_env._reset_internal
+
+        def reset_internal_then_move_cameras():
+            reset_internal()
+            self.apply()
+
+        self.rs_env._reset_internal = reset_internal_then_move_cameras
+        self._hooked = True
+
+    def _known(self, camera: str) -> str:
+        if camera not in self._canonical:
+            raise ValueError(f"unknown camera {camera!r}; this model has {sorted(self._canonical)}")
+        return camera
+
+    def _read(self, name: str) -> tuple[np.ndarray, np.ndarray, float]:
+        model = self.rs_env.sim.model
         cam_id = model.camera_name2id(name)
         R_mj = geometry.quat_wxyz_to_matrix(model.cam_quat[cam_id])
         return model.cam_pos[cam_id].copy(), R_mj, float(model.cam_fovy[cam_id])
 
-    def _write_camera_model(self, name: str, pos: np.ndarray, R_mj: np.ndarray, fovy: float | None):
-        model = self.sim.model
+    def _write(self, name: str, pos: np.ndarray, R_mj: np.ndarray, fovy: float | None) -> None:
+        sim = self.rs_env.sim
+        model = sim.model
         cam_id = model.camera_name2id(name)
         if model.cam_bodyid[cam_id] != 0 or model.cam_mode[cam_id] != 0:
             body = model.body_id2name(model.cam_bodyid[cam_id])
@@ -305,12 +367,7 @@ class RobosuiteAdapter(gym.Env):
         model.cam_quat[cam_id] = geometry.matrix_to_quat_wxyz(R_mj)
         if fovy is not None:
             model.cam_fovy[cam_id] = fovy
-        self.sim.forward()
-
-    def _apply_camera_overrides(self, only: str | None = None):
-        for name, (pos, R_mj, fovy) in self._camera_overrides.items():
-            if only is None or name == only:
-                self._write_camera_model(name, pos, R_mj, fovy)
+        sim.forward()
 
 
 class LiveSim:

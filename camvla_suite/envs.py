@@ -27,7 +27,7 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the first mujoco import
 
-from camvla_suite.adapter import RobosuiteAdapter  # noqa: E402
+from camvla_suite.adapter import RobosuiteAdapter, controller_base_pose  # noqa: E402
 
 #: The single-arm robots whose default arm controller is OSC_POSE with delta input in the base frame.
 SUPPORTED_ROBOTS = ("Panda", "Sawyer", "UR5e", "IIWA", "Jaco", "Kinova3")
@@ -88,7 +88,6 @@ def make_env(
     """
     import robosuite
     from robosuite.environments.manipulation.two_arm_env import TwoArmEnv
-
 
     if render_quality not in RENDER_QUALITIES:
         raise ValueError(f"render_quality must be one of {RENDER_QUALITIES}, got {render_quality!r}")
@@ -238,18 +237,24 @@ def make_orbit(env, camera: str | None = None, pivot: str | Sequence[float] = "w
             optical axis meets the work surface: azimuth 0 is then exactly the canonical camera),
             ``"base"`` (the robot base, the paper's choice) or a world point (3,).
     """
-    from camvla_suite.views import Orbit
-
     adapter = env.unwrapped
     T_world_cam, fovy = adapter.canonical_camera_pose(camera)
+    return orbit_around(adapter.rs_env, T_world_cam, fovy, pivot)
+
+
+def orbit_around(rs_env, T_world_cam: np.ndarray, fovy: float, pivot: str | Sequence[float] = "workspace"):
+    """The :class:`~camvla_suite.views.Orbit` of a camera whose canonical pose is ``(T_world_cam, fovy)``
+    in robosuite env ``rs_env`` (ours or a stock one); ``pivot`` as for :func:`make_orbit`."""
+    from camvla_suite.views import Orbit
+
     if isinstance(pivot, str):
         if pivot == "workspace":
-            return Orbit.from_camera(T_world_cam, fovy, pivot=workspace_centre(adapter.rs_env))
+            return Orbit.from_camera(T_world_cam, fovy, pivot=workspace_centre(rs_env))
         if pivot == "optical_axis":
-            surface = work_surface_centre(adapter.rs_env)[2]
+            surface = work_surface_centre(rs_env)[2]
             return Orbit.from_camera(T_world_cam, fovy, surface_height=surface)
         if pivot == "base":
-            return Orbit.from_camera(T_world_cam, fovy, pivot=adapter.T_world_base()[:3, 3])
+            return Orbit.from_camera(T_world_cam, fovy, pivot=controller_base_pose(rs_env)[:3, 3])
         raise ValueError(f"pivot must be one of {PIVOTS} or a world point (3,), got {pivot!r}")
     point = np.asarray(pivot, dtype=np.float64)
     if point.shape != (3,) or not np.all(np.isfinite(point)):

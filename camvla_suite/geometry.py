@@ -159,9 +159,7 @@ def _as_pose(T: ArrayLike, name: str) -> np.ndarray:
     if arr.size:
         err = float(np.abs(arr[..., 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max())
         if err > _ROTATION_TOL:
-            raise ValueError(
-                f"{name} is not a rigid transform: last row deviates from [0, 0, 0, 1] by {err:.3g}"
-            )
+            raise ValueError(f"{name} is not a rigid transform: last row deviates from [0, 0, 0, 1] by {err:.3g}")
     _check_rotation(arr[..., :3, :3], f"rotation part of {name}")
     return arr
 
@@ -174,9 +172,7 @@ def _batch_shape(size: int | tuple[int, ...] | None) -> tuple[int, ...]:
 
 def _check_generator(rng: Any) -> None:
     if not isinstance(rng, np.random.Generator):
-        raise TypeError(
-            f"rng must be a numpy.random.Generator (np.random.default_rng(seed)), got {type(rng)}"
-        )
+        raise TypeError(f"rng must be a numpy.random.Generator (np.random.default_rng(seed)), got {type(rng)}")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -230,9 +226,7 @@ def _angle_parts(R: Any, xp: ModuleType) -> tuple[Any, Any, Any, Any]:
     ``t = atan2(|v|, cos t)`` is accurate near 0 and near pi, where ``arccos`` of the trace loses half
     the digits, and it is always in [0, pi] even for slightly non-orthonormal R (nothing to clip).
     """
-    v = 0.5 * xp.stack(
-        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
-    )
+    v = 0.5 * xp.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
     cos_t = 0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0)
     sin_sq = (v * v).sum(-1)
     theta = xp.arctan2(_masked_sqrt(sin_sq, xp), cos_t)

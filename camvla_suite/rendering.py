@@ -237,9 +237,7 @@ def apply_fast_rendering(
             report.faces_after += plan.faces * len(plan.uses)
             continue
         except Exception as exc:  # a bad mesh must never break the env: keep the original
-            logger.warning(
-                "decimating mesh %r (%s) failed, keeping the original: %s", plan.name, plan.source, exc
-            )
+            logger.warning("decimating mesh %r (%s) failed, keeping the original: %s", plan.name, plan.source, exc)
             report.meshes_failed += 1
             report.faces_after += plan.faces * len(plan.uses)
             continue
@@ -503,9 +501,7 @@ def _choose_ratio(meshes: list[tuple[int, int]], fixed: int, target: int, floor_
 
 def _cache_name(source: Path, data: bytes, target: int) -> str:
     digest = hashlib.sha256()
-    params = (
-        f"v{FORMAT_VERSION}|{_AGG}|{_WELD_TOL}|{_CLUSTER_TOL}|{_MAX_SURFACE_ERROR}|{_CREASE_DEG}|{target}|"
-    )
+    params = f"v{FORMAT_VERSION}|{_AGG}|{_WELD_TOL}|{_CLUSTER_TOL}|{_MAX_SURFACE_ERROR}|{_CREASE_DEG}|{target}|"
     digest.update(params.encode())
     digest.update(source.suffix.lower().encode() + b"|")
     digest.update(data)

@@ -1,6 +1,6 @@
-"""Closed-loop evaluation of a CamVLA-lite policy over a view grid (DESIGN.md "Metrics").
+"""Closed-loop evaluation of a policy over a view grid (DESIGN.md "Metrics").
 
-``evaluate(policy_path, spec, EvalConfig(...))`` rolls the policy out for ``episodes`` episodes on
+``evaluate(policy, spec, EvalConfig(...))`` rolls the policy out for ``episodes`` episodes on
 every view of a grid (by default the paper's 5-deg test grid, each view marked seen/unseen against
 the training interval), in ``workers`` env processes, and returns (and writes) the results:
 
@@ -22,6 +22,14 @@ same forward pass that produced the action, or the ground truth for the dagger v
 random axis, re-sampled every step). The calibrated-state variants see the proprio in the camera
 frame (:class:`wrappers.CameraFrameProprio`). ``drift=True`` moves the camera during the episode
 (:class:`camvla_suite.views.DriftingCamera`).
+
+The policy is a CamVLA-lite checkpoint (a path, loaded in every worker) or any object with
+``reset(instruction)`` and ``select_action(obs) -> (7,)`` (:class:`EvalPolicy`): its
+``action_frame`` / ``state_frame`` (default ``"base"``), ``image_size`` (default 84) and, for
+camera-frame actions, ``hand_eye`` (its own rotation source, ``"predicted"`` or ``"ground_truth"``)
+say how the env is stacked; an optional ``predict_T_base_cam(obs) -> (4, 4)`` is its hand-eye
+predictor (measured every step, executed for ``"predicted"``). An object is pickled to each worker
+process (``workers=1`` runs it in-process).
 
 Episode ``j`` of every view resets with the same seed ``seed + j`` (disjoint from the demo seeds),
 so views are compared on the same initial object placements (``placements="distinct"`` gives every
@@ -45,7 +53,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -53,10 +61,12 @@ from camvla_suite import geometry
 from camvla_suite.logs import progress, write_json
 from camvla_suite.stats import format_rate, wilson_interval
 from camvla_suite.views import DriftingCamera, View, ViewGrid
+from wrappers.hand_eye import HAND_EYE_SOURCES
 
 __all__ = [
     "EVAL_SEED",
     "EvalConfig",
+    "EvalPolicy",
     "evaluate",
     "format_table",
     "plot_success_vs_azimuth",
@@ -68,7 +78,83 @@ log = logging.getLogger(__name__)
 
 #: Default first evaluation seed: far from the demo seeds (``spec.seed * 100003 + k``).
 EVAL_SEED = 1_000_000
-HAND_EYE_CHOICES = ("policy", "predicted", "ground_truth", "noisy")
+#: "policy": the policy's own source; otherwise one of the shared sources (wrappers.hand_eye)
+HAND_EYE_CHOICES = ("policy", *(s for s in HAND_EYE_SOURCES if s != "none"))
+
+
+@runtime_checkable
+class EvalPolicy(Protocol):
+    """What :func:`evaluate` needs of a policy object (a CamVLA-lite checkpoint path works too).
+
+    Optional attributes: ``action_frame`` and ``state_frame`` (``"base"`` or ``"camera"``; default
+    base), ``image_size`` (the env renders ``image_size`` px; default 84), ``hand_eye`` (a camera-frame
+    policy's own rotation source: ``"predicted"`` or ``"ground_truth"``; default ground truth),
+    ``needs_object_state`` (the env adds ``obs["object"]``), ``label``, and ``predict_T_base_cam(obs)``
+    (its hand-eye prediction, (4, 4), OpenCV camera axes, base frame).
+    """
+
+    def reset(self, instruction: str) -> None: ...
+
+    def select_action(self, obs: dict[str, np.ndarray]) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class _PolicyInfo:
+    """How a policy is executed: read from a CamVLA-lite config, or from an object's attributes."""
+
+    label: str
+    action_frame: str
+    state_frame: str
+    image_size: int
+    object_obs: bool
+    hand_eye: str  # the policy's own source: predicted / ground_truth / none (base frame)
+
+    @classmethod
+    def of(cls, policy) -> _PolicyInfo:
+        from policies.camvla_lite import CamVLALite
+
+        if isinstance(policy, CamVLALite):
+            pc = policy.config
+            object_obs = pc.observation == "state"
+            return cls(pc.variant, pc.action_frame, pc.state_frame, pc.image_size, object_obs, pc.hand_eye)
+        for method in ("reset", "select_action"):
+            if not callable(getattr(policy, method, None)):
+                raise TypeError(
+                    f"evaluate needs a policy path or an object with reset(instruction) and select_action(obs); "
+                    f"{type(policy).__name__} has no {method}()"
+                )
+        frames = {k: getattr(policy, k, "base") for k in ("action_frame", "state_frame")}
+        for key, frame in frames.items():
+            if frame not in ("base", "camera"):
+                raise ValueError(f"{type(policy).__name__}.{key} must be 'base' or 'camera', got {frame!r}")
+        hand_eye = getattr(policy, "hand_eye", "ground_truth") if frames["action_frame"] == "camera" else "none"
+        name = type(policy).__name__
+        if hand_eye not in ("predicted", "ground_truth", "none"):
+            raise ValueError(f"{name}.hand_eye must be 'predicted' or 'ground_truth', got {hand_eye!r}")
+        if hand_eye == "predicted" and not _predicts_hand_eye(policy):
+            raise ValueError(f"{name}.hand_eye='predicted' needs a predict_T_base_cam(obs) method")
+        size = getattr(policy, "image_size", 84)
+        if isinstance(size, bool) or not isinstance(size, int) or size < 8:
+            raise ValueError(f"{name}.image_size must be an integer >= 8, got {size!r}")
+        label = str(getattr(policy, "label", name))
+        object_obs = bool(getattr(policy, "needs_object_state", False))
+        return cls(label, frames["action_frame"], frames["state_frame"], size, object_obs, hand_eye)
+
+
+def _predicts_hand_eye(policy) -> bool:
+    """Whether ``policy`` predicts T_base_cam (a CamVLA-lite policy: when it has a geometric head)."""
+    if not callable(getattr(policy, "predict_T_base_cam", None)):
+        return False
+    return getattr(policy, "geometric_head", True) is not None
+
+
+def _load(policy):
+    """A policy object: loaded from a CamVLA-lite checkpoint path, or the object as it is."""
+    if isinstance(policy, (str, os.PathLike)):
+        from policies.camvla_lite import CamVLALite
+
+        return CamVLALite.load(policy).eval()
+    return policy
 
 
 @dataclass
@@ -255,8 +341,8 @@ def summarize(episodes: Sequence[dict[str, Any]], grid: ViewGrid, train_azimuths
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(policy_path: str, spec_dict: dict, cfg_dict: dict, instruction: str, threads: int) -> None:
-    """Load the policy and build the env of one worker.
+def _init_worker(policy_source, spec_dict: dict, cfg_dict: dict, instruction: str, threads: int) -> None:
+    """Load the policy (a checkpoint path, or the object itself) and build the env of one worker.
 
     An exception is kept and re-raised by the first episode: raised here, it would make a
     ``multiprocessing.Pool`` restart the worker forever instead of failing the evaluation.
@@ -267,12 +353,11 @@ def _init_worker(policy_path: str, spec_dict: dict, cfg_dict: dict, instruction:
         import torch
 
         from camvla_suite.data.demos import EnvSpec
-        from policies.camvla_lite import CamVLALite
 
         if threads > 0:
             torch.set_num_threads(threads)
         cfg = EvalConfig(**cfg_dict)
-        policy = CamVLALite.load(policy_path).eval()
+        policy = _load(policy_source)
         if cfg.hand_eye_refresh is not None:
             policy.config = policy.config.replace(hand_eye_refresh=cfg.hand_eye_refresh)
         spec = EnvSpec(**spec_dict)
@@ -297,46 +382,47 @@ def _make_eval_env(spec, policy, cfg: EvalConfig, instruction: str | None = None
 
     Returns:
         ``(env, predictor)``: the policy whose head's hand-eye is measured (and, for
-        ``hand_eye="predicted"``, executed): ``policy`` itself unless ``cfg.hand_eye_policy`` is set.
+        ``hand_eye="predicted"``, executed): ``policy`` itself unless ``cfg.hand_eye_policy`` is set;
+        None for a policy that predicts none.
     """
-    predictor = policy
     from wrappers.stack import camera_stack
 
-    pc = policy.config
+    info = _PolicyInfo.of(policy)
+    predictor = policy if _predicts_hand_eye(policy) else None
     env = spec.make(
         camera=cfg.camera,
-        image_size=pc.image_size,
+        image_size=info.image_size,
         render_quality=cfg.render_quality,
         terminate_on_success=True,
-        object_obs=pc.observation == "state",  # the privileged bound reads obs["object"] (and ignores the image)
+        object_obs=info.object_obs,  # the privileged bound reads obs["object"] (and ignores the image)
     )
     hand_eye, noise_deg = None, None
-    if pc.action_frame == "camera":
+    if info.action_frame == "camera":
         hand_eye = cfg.hand_eye
         if hand_eye == "policy":
-            hand_eye = "predicted" if pc.hand_eye == "predicted" else "ground_truth"
+            hand_eye = info.hand_eye
         if hand_eye == "predicted":
             if cfg.hand_eye_policy is not None:  # e.g. the frozen BC head a PPO-tuned policy trained with
-                from policies.camvla_lite import CamVLALite
-
-                predictor = CamVLALite.load(cfg.hand_eye_policy).eval()
+                predictor = _load(cfg.hand_eye_policy)
                 predictor.reset(instruction)
-            if predictor.geometric_head is None:
-                raise ValueError(f"hand_eye='predicted' but variant {predictor.config.variant!r} has no geometric head")
-            hand_eye = predictor.predict_hand_eye
+            if predictor is None or not _predicts_hand_eye(predictor):
+                label = _PolicyInfo.of(predictor or policy).label
+                raise ValueError(f"hand_eye='predicted' but {label!r} predicts no hand-eye")
+            # CamVLA-lite's own predictor reuses the acting pass (and honours hand_eye_refresh)
+            hand_eye = getattr(predictor, "predict_hand_eye", predictor.predict_T_base_cam)
         elif hand_eye == "noisy":
             noise_deg = cfg.noise_deg
     elif cfg.hand_eye != "policy":
         raise ValueError(
-            f"hand_eye={cfg.hand_eye!r} needs a camera-frame policy; {pc.variant!r} acts in the base frame"
+            f"hand_eye={cfg.hand_eye!r} needs a camera-frame policy; {info.label!r} acts in the base frame"
         )
     env = camera_stack(
         env,
         cfg.grid(),
         pivot=cfg.pivot,
         drift=cfg.drifting_camera(),
-        state_frame=pc.state_frame,
-        action_frame=pc.action_frame,
+        state_frame=info.state_frame,
+        action_frame=info.action_frame,
         hand_eye=hand_eye,
         noise_deg=noise_deg,
     )
@@ -362,14 +448,14 @@ def _run_episode(job: tuple[int, int, str | None]) -> dict[str, Any]:
     obs, info = env.reset(seed=seed, options={"view_index": view_index})
     policy.reset(w["instruction"])
     predictor = w["predictor"]
-    if predictor is not policy:
+    if predictor is not None and predictor is not policy:
         predictor.reset(w["instruction"])
     frames = [obs["image"]] if video_path else None
     rot_errs, trans_errs = [], []
     success, ret, length = False, 0.0, 0
     for _ in range(w["horizon"]):
         action = policy.select_action(obs)
-        if predictor.geometric_head is not None:
+        if predictor is not None:
             rot, trans = _hand_eye_errors(predictor, obs, info)
             rot_errs.append(rot)
             trans_errs.append(trans)
@@ -424,34 +510,47 @@ def _video_views(grid: ViewGrid, n: int) -> list[int]:
 # Entry point
 # ----------------------------------------------------------------------------------------------
 def evaluate(
-    policy_path: str | os.PathLike,
+    policy: str | os.PathLike | EvalPolicy,
     spec,
     cfg: EvalConfig,
     instruction: str | None = None,
     train_azimuths: Sequence[float] | None = None,
     label: str | None = None,
 ) -> dict[str, Any]:
-    """Evaluate a saved policy on ``cfg``'s view grid (see the module docstring).
+    """Evaluate a policy on ``cfg``'s view grid (see the module docstring).
 
     Args:
-        policy_path: a :meth:`policies.camvla_lite.CamVLALite.save` file.
+        policy: a :meth:`policies.camvla_lite.CamVLALite.save` file, or an :class:`EvalPolicy` object.
         spec: the demos' :class:`camvla_suite.data.demos.EnvSpec` (same model, horizon, base yaw).
         cfg: the options.
         instruction: the task instruction (default: the task's registered one).
         train_azimuths: the training views (default: the grid's seen views); defines the intervals.
-        label: the policy's name in the plot (default: its variant).
+        label: the policy's name in the plot (default: its variant, or the object's ``label`` or class).
+
+    Raises:
+        TypeError: an object without ``reset`` / ``select_action``; ValueError: bad frames or
+            hand-eye options (naming the value); a policy object that cannot be pickled to the
+            worker processes (use ``workers=1``).
 
     Returns:
         ``{"config", "policy", "summary", "per_view", "relative_drops", "episodes"}``; with
         ``cfg.out_dir`` also written there (``results.json``, ``per_view.csv``, the plot, videos).
     """
 
-    from camvla_suite.experts import INSTRUCTIONS
-    from policies.camvla_lite import CamVLALite
+    import pickle
 
-    policy_path = Path(policy_path)
-    policy = CamVLALite.load(policy_path)  # fail here, not in a worker, on a bad file
-    instruction = instruction or INSTRUCTIONS[spec.task]
+    from camvla_suite.tasks import get_task
+    from policies.config import PolicyConfig
+
+    path = Path(policy) if isinstance(policy, (str, os.PathLike)) else None
+    loaded = _load(policy)  # fail here, not in a worker, on a bad file
+    info = _PolicyInfo.of(loaded)
+    if cfg.hand_eye_refresh is not None and not isinstance(getattr(loaded, "config", None), PolicyConfig):
+        raise ValueError(
+            f"EvalConfig.hand_eye_refresh={cfg.hand_eye_refresh!r} re-configures a CamVLA-lite policy; "
+            f"{info.label} is a {type(loaded).__name__}"
+        )
+    instruction = instruction or get_task(spec.task).instruction
     grid = cfg.grid()
     if train_azimuths is None:
         train_azimuths = [v.azimuth_deg for v in grid.seen]
@@ -471,10 +570,19 @@ def evaluate(
     workers = cfg.workers or min(os.cpu_count() or 1, len(jobs))
     spec_dict = dataclasses.asdict(spec)
     # one torch thread per env process; in-process, torch's default
-    init_args = (str(policy_path), spec_dict, cfg.to_dict(), instruction, 1 if workers > 1 else 0)
+    if path is None and workers > 1:
+        try:
+            pickle.dumps(policy)
+        except Exception as exc:  # noqa: BLE001 - any pickling failure means the same to the user
+            raise ValueError(
+                f"{info.label}: a policy object is pickled to {workers} worker processes, and this one cannot be "
+                f"({exc!r}); pass EvalConfig(workers=1) to evaluate it in-process"
+            ) from exc
+    source = str(path) if path is not None else policy
+    init_args = (source, spec_dict, cfg.to_dict(), instruction, 1 if workers > 1 else 0)
     start = time.perf_counter()
     episodes: list[dict[str, Any]] = []
-    bar = progress(len(jobs), f"eval {label or policy.config.variant}", unit="ep", enabled=cfg.progress)
+    bar = progress(len(jobs), f"eval {label or info.label}", unit="ep", enabled=cfg.progress)
     if workers <= 1:
         _init_worker(*init_args)
         if "error" in _WORKER:
@@ -498,12 +606,12 @@ def evaluate(
     results = {
         "config": cfg.to_dict(),
         "policy": {
-            "path": str(policy_path),
-            "variant": policy.config.variant,
-            "label": label or policy.config.variant,
-            "action_frame": policy.config.action_frame,
-            "state_frame": policy.config.state_frame,
-            "hand_eye_at_execution": _execution_source(policy.config, cfg),
+            "path": None if path is None else str(path),
+            "variant": info.label,
+            "label": label or info.label,
+            "action_frame": info.action_frame,
+            "state_frame": info.state_frame,
+            "hand_eye_at_execution": _execution_source(info, cfg),
         },
         "env": spec_dict,
         "instruction": instruction,
@@ -519,7 +627,7 @@ def evaluate(
     return results
 
 
-def _execution_source(pc, cfg: EvalConfig) -> str:
+def _execution_source(pc: _PolicyInfo, cfg: EvalConfig) -> str:
     if pc.action_frame == "base":
         return "none"
     if cfg.hand_eye == "policy":

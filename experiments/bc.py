@@ -4,11 +4,11 @@ Usage:
     python experiments/bc.py env=Lift                       # CamVLA, the default run
     python experiments/bc.py env=Lift policy=baseline       # the base-frame baseline
     python experiments/bc.py env=Lift policy.hand_eye=ground_truth    # CamVLA-dagger
-    python experiments/bc.py env=Lift debug=true            # smoke run with tiny sizes
+    python experiments/bc.py env=Lift debug=smoke           # smoke run with tiny sizes
     python experiments/bc.py env=Lift resume=true           # continue a killed run
     python experiments/bc.py tasks=[Lift,Stack]             # one multi-task policy
     torchrun --nproc_per_node=2 experiments/bc.py env=Lift  # data-parallel training
-    python experiments/bc.py -m +ablation=density           # one of the paper's ablations (conf/ablation/)
+    python experiments/bc.py -m ablation=density            # one of the paper's ablations (conf/ablation/)
 
 Steps (each skipped when its output already exists):
 1. collect ``data.n_demos`` expert demos per task (``data/<task>_<robot>_n<N>.hdf5``, shared by runs);
@@ -20,9 +20,12 @@ Steps (each skipped when its output already exists):
 
 Runs are named after their variant plus every ablation option that differs from the default
 (``camvla-fused-detach``, ``baseline-train30``, ``camvla_dagger-noise5``; see :func:`run_name`).
-A run whose training recipe matches a finished run's (same data, views, network and optimisation;
-only the execution-time hand-eye source or evaluation differs, e.g. CamVLA and CamVLA-dagger) takes
-that run's weights instead of training again (``reuse_training``; run.json records the source).
+The defaults are the dataclasses' (``experiments/defaults.py``); ``conf/`` sets only what differs.
+``weights=<run>`` evaluates a finished run's weights instead of training, executed with this run's
+options (hand-eye source, chunk execution): CamVLA-dagger is ``policy=camvla_dagger
+weights=outputs/bc/Lift_Panda/camvla``. The two training recipes must agree (:func:`training_recipe`;
+the differences are named otherwise); with ``seeds``, seed k takes ``<run>/seed<k>``; run.json
+records the source. The ablations state theirs in ``conf/ablation/*.yaml``.
 """
 
 import os
@@ -31,14 +34,18 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import logging  # noqa: E402
 import shutil  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import hydra  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).parent))
+import defaults  # noqa: E402
+
+defaults.register()
 log = logging.getLogger("bc")
-CONF = Path(__file__).parent / "conf"
 
 
 def variant_name(policy_cfg: dict) -> str:
@@ -53,23 +60,25 @@ def variant_name(policy_cfg: dict) -> str:
     return policy_cfg["variant"]
 
 
-#: PolicyConfig fields that change how a trained policy is executed, not what training computes.
-EXECUTION_ONLY = ("variant", "hand_eye", "hand_eye_refresh", "n_action_steps")
 #: TrainConfig fields that change only logging and checkpoint cadence.
 BOOKKEEPING = ("checkpoint_every", "log_every", "eval_every")
 
 
-def run_name(cfg: DictConfig, policy_cfg: dict) -> str:
+def run_name(cfg: DictConfig, policy_cfg: dict, reference: DictConfig) -> str:
     """The variant, then a tag for each ablation option away from its default, joined by ``-``:
     ``camvla-rotonly``, ``camvla-fused-detach``, ``baseline-train30``, ``camvla_dagger-noise5``,
-    ``camvla-drift``, ``camvla-train15_el25`` (evaluated on that grid)."""
+    ``camvla-drift``, ``camvla-train15_el25`` (evaluated on that grid).
+
+    ``reference`` is the config the views are compared with (:func:`reference_config`: the defaults
+    with the same ``debug`` choice, so a smoke run's small grids do not rename it)."""
+    ref_views = (reference.data.train_views, reference.eval.views)
     tags = [variant_name(policy_cfg)]
     tags += [tag for key, tag in (("geo_rotation_only", "rotonly"), ("geo_detach", "detach")) if policy_cfg.get(key)]
     if policy_cfg.get("geo_features", "encoder") != "encoder":
         tags.insert(1, str(policy_cfg["geo_features"]))
     if policy_cfg.get("geo_reference", "identity") != "identity":
         tags.append(f"{policy_cfg['geo_reference']}ref")
-    if cfg.data.train_views != "train15":
+    if cfg.data.train_views != ref_views[0]:
         tags.append(str(cfg.data.train_views))
     if cfg.eval.hand_eye == "noisy":
         tags.append(f"noise{float(cfg.eval.noise_deg):g}")
@@ -77,80 +86,93 @@ def run_name(cfg: DictConfig, policy_cfg: dict) -> str:
         tags.append(f"exec_{cfg.eval.hand_eye}")
     if cfg.eval.drift:
         tags.append("drift")
-    if cfg.eval.views is not None:
+    if cfg.eval.views is not None and cfg.eval.views != ref_views[1]:
         tags.append(str(cfg.eval.views) if isinstance(cfg.eval.views, str) else "custom_views")
     return "-".join(tags)
 
 
-def training_key(config: dict) -> str:
+def reference_config(debug: str | None) -> DictConfig:
+    """bc.yaml's defaults with the given ``debug`` choice (inside a Hydra app or an initialised
+    ``hydra.initialize_config_dir``): what :func:`run_name` compares a run's views with."""
+    from hydra import compose
+
+    return compose("bc", overrides=[f"debug={debug}"] if debug else [])
+
+
+def training_recipe(config: dict) -> dict:
     """What a run's weights depend on, from its resolved config (``run.json["config"]``): demos,
     views, network, optimisation and seed, with defaults filled in (so runs saved before an option
     existed still match) and without the execution-only and bookkeeping fields."""
-    import json
-
     from policies import PolicyConfig
 
-    policy = PolicyConfig.from_dict(config["policy"]).to_dict()
-    for key in (*EXECUTION_ONLY, "instructions"):
-        policy.pop(key, None)
+    policy = PolicyConfig.from_saved(config["policy"]).network()
+    policy.pop("instructions", None)
     train = {k: v for k, v in config["train"].items() if k not in BOOKKEEPING}
     data = {k: config["data"][k] for k in ("n_demos", "seed", "noise", "path", "train_views")}
-    key = {"policy": policy, "train": train, "data": data, "seed": config["seed"], "env": config["env"]}
-    key["tasks"] = config.get("tasks")
-    return json.dumps(key, sort_keys=True, default=str)
+    data["path"] = Path(str(data["path"])).name  # the same demo file, named relative or absolute
+    return {
+        "policy": policy,
+        "train": train,
+        "data": data,
+        "seed": config["seed"],
+        "env": dict(config["env"]),
+        "tasks": config.get("tasks"),
+    }
 
 
-def find_trained_run(cfg: DictConfig, run_dir: Path) -> Path | None:
-    """A finished run under ``cfg.reuse_roots`` whose :func:`training_key` equals this config's."""
+def recipe_differences(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """``key: a vs b`` for every leaf where two :func:`training_recipe` dicts differ."""
+    out = []
+    for key in sorted(set(a) | set(b)):
+        x, y = a.get(key), b.get(key)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += recipe_differences(x, y, f"{prefix}{key}.")
+        elif x != y:
+            out.append(f"{prefix}{key}: {x!r} vs {y!r}")
+    return out
+
+
+def weights_source(cfg: DictConfig) -> Path | None:
+    """The finished run ``weights=<run>`` names (None: train).
+
+    Raises:
+        FileNotFoundError: the run is not finished (no ``run.json`` and ``train/policy.pt``).
+        ValueError: its training recipe differs from this config's (the differences are listed).
+    """
     import json
 
-    wanted = training_key(OmegaConf.to_container(cfg, resolve=True))
-    roots = sorted({Path(hydra.utils.to_absolute_path(str(r))).resolve() for r in cfg.reuse_roots})
-    roots = [r for r in roots if not any(o != r and o in r.parents for o in roots)]  # each folder once
-    for root in roots:
-        for path in sorted(root.rglob("run.json")):
-            other = path.parent
-            if other.resolve() == run_dir.resolve() or not (other / "train" / "policy.pt").is_file():
-                continue
-            try:
-                config = json.loads(path.read_text())["config"]
-                if training_key(config) == wanted:
-                    return other
-            except (KeyError, ValueError, TypeError):  # a foreign or older run.json: not a match
-                continue
-    return None
+    from policies.training import POLICY_NAME
 
-
-def apply_debug(cfg: DictConfig, overrides: list[str]) -> DictConfig:
-    """``debug=true``: the tiny ``debug_sizes`` on top of the config, then the command line's own
-    overrides again, so ``debug=true train.steps=50`` trains 50 steps."""
-    if not cfg.debug:
-        return cfg
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    cfg = OmegaConf.merge(cfg, cfg.debug_sizes)
-    for override in OverridesParser.create().parse_overrides(overrides):
-        key = override.key_or_group
-        if override.is_delete() or key.startswith("hydra") or override.package is not None:
-            continue
-        if OmegaConf.select(cfg, key) is not None and isinstance(OmegaConf.select(cfg, key), DictConfig):
-            continue  # a config group choice (env=Lift, policy=baseline): already applied
-        OmegaConf.update(cfg, key, override.value(), force_add=True)
-    return cfg
+    if cfg.weights is None:
+        return None
+    source = Path(hydra.utils.to_absolute_path(str(cfg.weights)))
+    if not ((source / "run.json").is_file() and (source / "train" / POLICY_NAME).is_file()):
+        raise FileNotFoundError(
+            f"weights={cfg.weights}: {source} is not a finished bc.py run (run.json and train/{POLICY_NAME}); "
+            "train it first, or weights=null to train this one"
+        )
+    theirs = training_recipe(json.loads((source / "run.json").read_text())["config"])
+    differences = recipe_differences(theirs, training_recipe(OmegaConf.to_container(cfg, resolve=True)))
+    if differences:
+        raise ValueError(
+            f"weights={source} was trained with another recipe than this run's (theirs vs this run's): "
+            + "; ".join(differences)
+        )
+    return source
 
 
 def task_envs(cfg: DictConfig) -> list[DictConfig]:
-    """The env configs of the run: ``env`` alone, or each of ``tasks`` from ``conf/env/<task>.yaml``."""
+    """The env configs of the run: ``env`` alone, or each of ``tasks`` (registered tasks, with
+    ``env``'s robot and base yaw)."""
+    from camvla_suite.tasks import TASKS
+
     if not cfg.tasks:
         return [cfg.env]
-    envs = []
-    for task in cfg.tasks:
-        path = CONF / "env" / f"{task}.yaml"
-        if not path.is_file():
-            known = sorted(p.stem for p in (CONF / "env").glob("*.yaml"))
-            raise ValueError(f"tasks: unknown task {task!r}; env configs exist for {known}")
-        envs.append(OmegaConf.load(path))
-    return envs
+    unknown = [t for t in cfg.tasks if t not in TASKS]
+    if unknown:
+        raise ValueError(f"tasks: unknown task(s) {unknown}; registered tasks: {sorted(TASKS)}")
+    robot = {"robot": cfg.env.robot, "base_yaw_deg": cfg.env.base_yaw_deg}
+    return [OmegaConf.create({**defaults.env_node(task), **robot}) for task in cfg.tasks]
 
 
 def demo_path(cfg: DictConfig, env: DictConfig) -> Path:
@@ -252,11 +274,10 @@ def main(cfg: DictConfig) -> dict:
     from camvla_suite.logs import setup_logging
 
     setup_logging()
-    requested = cfg  # the run is named after the options asked for, not after debug_sizes
-    cfg = apply_debug(cfg, list(HydraConfig.get().overrides.task))
     policy_dict = OmegaConf.to_container(cfg.policy, resolve=True)
     policy_dict["variant"] = variant_name(policy_dict)
-    name = cfg.name or run_name(requested, policy_dict)
+    debug = HydraConfig.get().runtime.choices.get("debug")
+    name = cfg.name or run_name(cfg, policy_dict, reference_config(debug))
     envs = task_envs(cfg)
     group = envs[0].task if len(envs) == 1 else "+".join(e.task for e in envs)
     run_dir = Path(hydra.utils.to_absolute_path(cfg.out_root)) / f"{group}_{envs[0].robot}" / name
@@ -272,6 +293,8 @@ def main(cfg: DictConfig) -> dict:
         OmegaConf.update(seed_cfg, "skip_done", True)
         OmegaConf.update(seed_cfg, "overwrite", False)
         OmegaConf.update(seed_cfg, "resume", seed_dir.exists() and not (seed_dir / "run.json").is_file())
+        if cfg.weights is not None:  # seed k evaluates the weights of seed k
+            OmegaConf.update(seed_cfg, "weights", str(Path(str(cfg.weights)) / f"seed{seed}"))
         log.info("seed %d of %s: %s", seed, list(seeds), seed_dir)
         run_one(seed_cfg, policy_dict, f"{name}/seed{seed}", envs, seed_dir)
     if not is_rank_zero():
@@ -403,17 +426,9 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages: dic
 
     resume = bool(cfg.resume) and (run_dir / "train" / CHECKPOINT_NAME).is_file()
     start = time.perf_counter()
-    source = None
-    if (run_dir / "train" / "reused.json").is_file():  # resume=true on a run that took another's weights
+    source = weights_source(cfg)
+    if source is None and (run_dir / "train" / "reused.json").is_file():  # a run saved with another's weights
         source = Path(json.loads((run_dir / "train" / "reused.json").read_text())["from"])
-    elif (
-        cfg.reuse_training
-        # the state bound's config is incomplete until the data gives its object-state width
-        and cfg.policy.observation == "image"
-        and not resume
-        and not (run_dir / "train" / POLICY_NAME).is_file()
-    ):
-        source = find_trained_run(cfg, run_dir)
     if source is not None:
         if not is_rank_zero():
             return {}
@@ -552,14 +567,15 @@ def reuse_weights(source: Path, policy_dict: dict, train_dir: Path):
 
     from camvla_suite.logs import write_json
     from policies import CamVLALite
+    from policies.config import EXECUTION_FIELDS
     from policies.training import POLICY_NAME
 
     policy = CamVLALite.load(source / "train" / POLICY_NAME)
-    policy.config = policy.config.replace(**{k: policy_dict[k] for k in EXECUTION_ONLY})
+    policy.config = policy.config.executed_as(**{k: policy_dict[k] for k in EXECUTION_FIELDS})
     policy.save(train_dir / POLICY_NAME)
     metrics = json.loads((source / "run.json").read_text())["train"]
     write_json(train_dir / "reused.json", {"from": str(source), "train": metrics})
-    log.info("training recipe matches %s: evaluating its weights (reuse_training=false trains anew)", source)
+    log.info("evaluating the weights of %s (weights=...)", source)
     return policy.config, metrics
 
 

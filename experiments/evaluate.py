@@ -17,11 +17,17 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import json  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import hydra  # noqa: E402
 from omegaconf import DictConfig, ListConfig, OmegaConf  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).parent))
+import defaults  # noqa: E402
+
+defaults.register()
 
 
 def run_info(checkpoint: Path) -> dict | None:
@@ -38,7 +44,7 @@ def run_info(checkpoint: Path) -> dict | None:
 def env_of(checkpoint: Path, cfg: DictConfig):
     """``(spec, instruction, train_azimuths, label)`` for one checkpoint."""
     from camvla_suite.data.demos import EnvSpec, open_demos, read_spec
-    from camvla_suite.experts import INSTRUCTIONS
+    from camvla_suite.tasks import get_task
     from camvla_suite.views import ViewGrid
 
     info = run_info(checkpoint)
@@ -53,7 +59,7 @@ def env_of(checkpoint: Path, cfg: DictConfig):
     env = cfg.env
     spec = EnvSpec(env.task, robot=env.robot, horizon=env.horizon, base_yaw_deg=env.base_yaw_deg)
     interval = int(cfg.train_interval_deg or 15)
-    return spec, INSTRUCTIONS[env.task], [v.azimuth_deg for v in ViewGrid.train(interval)], None
+    return spec, get_task(env.task).instruction, [v.azimuth_deg for v in ViewGrid.train(interval)], None
 
 
 @hydra.main(config_path="conf", config_name="evaluate", version_base="1.3")

@@ -25,8 +25,9 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import camvla_suite  # noqa: E402
-from camvla_suite.experts import EXPERTS, HORIZONS, make_expert  # noqa: E402
+from camvla_suite.experts import make_expert  # noqa: E402
 from camvla_suite.logs import setup_logging, write_json  # noqa: E402
+from camvla_suite.tasks import TASKS, get_task  # noqa: E402
 
 log = logging.getLogger("expert_success")
 
@@ -61,7 +62,7 @@ def evaluate(
     extra_steps: int = 5,
 ) -> dict[str, Any]:
     """Success statistics of one task's expert over seeds ``0..episodes-1``."""
-    horizon = horizon or HORIZONS[task]
+    horizon = horizon or get_task(task).horizon
     env = camvla_suite.make_env(
         task, robot=robot, camera=None, render_quality="full", horizon=horizon + extra_steps, base_yaw_deg=base_yaw_deg
     )
@@ -101,12 +102,12 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--tasks", nargs="+", default=list(EXPERTS), choices=sorted(EXPERTS))
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=sorted(TASKS))
     parser.add_argument("--episodes", type=int, default=50)
     parser.add_argument("--robot", default="Panda")
     parser.add_argument("--noise", type=float, default=0.0, help="std of the experts' action noise")
     parser.add_argument("--base-yaw-deg", type=float, default=0.0, help="rotate the robot base about the vertical")
-    parser.add_argument("--horizon", type=int, default=None, help="control steps (default: per-task HORIZONS)")
+    parser.add_argument("--horizon", type=int, default=None, help="control steps (default: the task's horizon)")
     parser.add_argument("--extra-steps", type=int, default=5, help="steps run after the first success")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     parser.add_argument("-v", "--verbose", action="store_true")

@@ -5,7 +5,7 @@ Usage:
     python experiments/ppo_finetune.py env=Lift init=outputs/bc/Lift_Panda/baseline/train/policy.pt action_frame=base
     python experiments/ppo_finetune.py env=Lift init=none action_frame=base       # from-scratch PPO
     python experiments/ppo_finetune.py ... resume=true                             # continue a killed run
-    python experiments/ppo_finetune.py ... debug=true                              # smoke run
+    python experiments/ppo_finetune.py ... debug=ppo_smoke                              # smoke run
 
 Writes ``<out_root>/<task>_<robot>/<name>/``: ``ppo.zip`` (SB3 checkpoint), ``policy.pt`` (the
 fine-tuned weights as a CamVLA-lite checkpoint), ``learning_curve.csv``, ``tb/``,
@@ -28,25 +28,24 @@ import hydra  # noqa: E402
 from omegaconf import DictConfig, OmegaConf  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bc import apply_debug  # noqa: E402
+import defaults  # noqa: E402
+
+defaults.register()
 
 log = logging.getLogger(__name__)
 
 
 @hydra.main(config_path="conf", config_name="ppo_finetune", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
-    from hydra.core.hydra_config import HydraConfig
-
     from camvla_suite.data.demos import EnvSpec
-    from camvla_suite.experts import INSTRUCTIONS
     from camvla_suite.logs import setup_logging, write_json
+    from camvla_suite.tasks import get_task
     from camvla_suite.views import ViewGrid
     from evaluation import EvalConfig, evaluate, format_table
     from policies import CamVLALite, PolicyConfig
     from policies.ppo import PPOConfig, finetune
 
     setup_logging()
-    cfg = apply_debug(cfg, list(HydraConfig.get().overrides.task))
     init = None if str(cfg.init).lower() in ("none", "null", "") else hydra.utils.to_absolute_path(str(cfg.init))
     name = cfg.name or f"{cfg.action_frame}_{'bc' if init else 'scratch'}"
     run_dir = Path(hydra.utils.to_absolute_path(cfg.out_root)) / f"{cfg.env.task}_{cfg.env.robot}" / name
@@ -59,7 +58,10 @@ def main(cfg: DictConfig) -> dict:
     scratch_policy = None
     if init is None:
         preset = "baseline" if cfg.action_frame == "base" else "camvla_dagger"
-        scratch_policy = PolicyConfig.preset(preset, instructions=(INSTRUCTIONS[cfg.env.task],)).to_dict()
+        # no auxiliary object loss: PPO has no object-state labels
+        scratch_policy = PolicyConfig.preset(
+            preset, aux_object=0.0, instructions=(get_task(cfg.env.task).instruction,)
+        ).to_dict()
     hand_eye = cfg.hand_eye if cfg.action_frame == "camera" else "ground_truth"
     if init is None and hand_eye == "predicted":  # no trained head to predict with: the one sensible choice
         log.info("init=none has no trained geometric head: camera-frame actions are composed with the ground truth")

@@ -43,12 +43,37 @@ from camvla_suite.stats import format_rate  # noqa: E402
 from evaluation import format_table, plot_success_vs_azimuth  # noqa: E402
 
 
+def run_identity(info: dict) -> str:
+    """What a run is, from its ``run.json``: its explicit ``name=``, or the variant and the ablation
+    options of its config (bc.py's naming rules, :func:`bc.run_name`), whatever its folder is called."""
+    if info["config"].get("name"):
+        return str(info["config"]["name"])
+    import bc
+    from hydra import initialize_config_dir
+    from omegaconf import OmegaConf
+
+    global _REFERENCE
+    if _REFERENCE is None:
+        with initialize_config_dir(config_dir=str(Path(bc.__file__).parent / "conf"), version_base="1.3"):
+            _REFERENCE = bc.reference_config(None)
+    policy = dict(info["config"]["policy"])
+    policy["variant"] = bc.variant_name(policy)
+    return bc.run_name(OmegaConf.create(info["config"]), policy, _REFERENCE)
+
+
+_REFERENCE = None  # bc.yaml's defaults, composed once
+
+
 def load_bc(root: Path) -> dict[str, list[dict]]:
-    """task_robot -> results of every BC run (sorted: baseline first, then by name)."""
+    """task_robot -> results of every BC run (sorted: baseline first, then by name). A run is named
+    by its ``run.json`` (:func:`run_identity`); the folder name only for a run without one."""
     runs = defaultdict(list)
     for path in sorted(root.glob("*/*/eval/results.json")):
         res = json.loads(path.read_text())
-        res["_run"] = path.parent.parent.name
+        info_path = path.parent.parent / "run.json"
+        info = json.loads(info_path.read_text()) if info_path.is_file() else None
+        res["_run"] = run_identity(info) if info is not None else path.parent.parent.name
+        res["_config"] = None if info is None else info["config"]
         runs[path.parent.parent.parent.name].append(res)
     for group in runs.values():
         group.sort(key=lambda r: (r["_run"] != "baseline", r["_run"]))

@@ -18,12 +18,13 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from camvla_suite import tasks as camvla_tasks
 from camvla_suite.stats import format_rate
 
 VARIANTS = ("baseline", "camvla", "camvla_dagger", "camvla_star", "camvla_ddagger")
 DENSITY_VARIANTS = ("baseline", "camvla", "camvla_dagger")
 INTERVALS = (15, 30, 45)
-TASKS = ("Lift", "Stack", "PickPlaceCan", "Door", "NutAssemblySquare")
+TASKS = tuple(camvla_tasks.TASKS)  # the registry's order (paper Table 1)
 HEAD_VARIANTS = ("camvla", "camvla-rotonly", "camvla-detach", "camvla-fused", "camvla-fused-detach")
 OFF_ORBIT = ("train15_el25", "train15_el60", "train15_r0.9", "train15_r1.25")
 OFF_ORBIT_LABELS = {
@@ -37,25 +38,25 @@ OFF_ORBIT_LABELS = {
 NOT_RUN = {
     "variants.md": (
         "State / action / hand-eye-source variants (paper Table 6)",
-        "python experiments/bc.py -m +ablation=variants",
+        "python experiments/bc.py -m ablation=variants",
     ),
     "density.md": (
         "Training-view density (paper Table 4; Table 5 per interval)",
-        "python experiments/bc.py -m +ablation=density",
+        "python experiments/bc.py -m ablation=density",
     ),
     "multitask.md": (
         "Tasks (paper Table 1): mean success over unseen views",
-        "python experiments/bc.py -m +ablation=multitask",
+        "python experiments/bc.py -m ablation=multitask",
     ),
-    "noise.md": ("Robustness to hand-eye rotation noise", "python experiments/bc.py -m +ablation=noise"),
+    "noise.md": ("Robustness to hand-eye rotation noise", "python experiments/bc.py -m ablation=noise"),
     "pose_features.md": (
         "Pose representation and feature source of the geometric head",
-        "python experiments/bc.py -m +ablation=pose && python experiments/bc.py -m +ablation=features",
+        "python experiments/bc.py -m ablation=pose && python experiments/bc.py -m ablation=features",
     ),
-    "drift.md": ("A drifting hand-held camera (beyond the paper)", "python experiments/bc.py -m +ablation=drift"),
+    "drift.md": ("A drifting hand-held camera (beyond the paper)", "python experiments/bc.py -m ablation=drift"),
     "off_orbit.md": (
         "Views off the training orbit (beyond the paper)",
-        "python experiments/bc.py -m +ablation=off_orbit",
+        "python experiments/bc.py -m ablation=off_orbit",
     ),
 }
 Runs = dict[str, dict]  # run name -> results.json of one task group
@@ -163,7 +164,7 @@ def variants_page(bc: dict[str, Runs], out: Path, plot_success) -> str | None:
         header += ["success unseen", "relative drop", "rot err (deg)", "trans err (cm)"]
         plot = plot_success(have, out / f"variants_{group}.png")
         lines += [f"## {group}", "", HEAD_NOTE, "", *_table(header, rows), f"![success vs azimuth]({plot.name})", ""]
-        lines += missing_note([v for v in VARIANTS if v not in runs], "python experiments/bc.py -m +ablation=variants")
+        lines += missing_note([v for v in VARIANTS if v not in runs], "python experiments/bc.py -m ablation=variants")
     return "\n".join(lines) if found else None
 
 
@@ -223,7 +224,7 @@ def density_page(bc: dict[str, Runs], out: Path, drop_table) -> str | None:
             have = [runs[_density_name(v, interval)] for v in DENSITY_VARIANTS if _density_name(v, interval) in runs]
             if have:
                 lines += [f"### Relative drop per {interval}-deg interval", "", drop_table(have), ""]
-        lines += missing_note(missing, "python experiments/bc.py -m +ablation=density")
+        lines += missing_note(missing, "python experiments/bc.py -m ablation=density")
     return "\n".join(lines) if found else None
 
 
@@ -252,7 +253,7 @@ def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
     plot = figure(out / "multitask.png", 1, draw, "baseline vs CamVLA per task (unseen views)", width=8)
     lines = [f"# {NOT_RUN['multitask.md'][0]}", ""]
     lines += _table(["task", "baseline", "CamVLA"], rows) + [f"![tasks]({plot.name})", ""]
-    lines += missing_note(missing, "python experiments/bc.py -m +ablation=multitask")
+    lines += missing_note(missing, "python experiments/bc.py -m ablation=multitask")
     return "\n".join(lines)
 
 
@@ -306,6 +307,20 @@ def noise_page(noise: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
 # ------------------------------------------------------------------------------------------------
 # Pose representation and feature source
 # ------------------------------------------------------------------------------------------------
+def _policy_options(r: dict) -> dict:
+    """The head options of a run: from its run.json config, or (a run saved without one) its name."""
+    config = r.get("_config")
+    if config is not None:
+        p = config["policy"]
+        return {
+            k: p.get(k, d)
+            for k, d in (("geo_rotation_only", False), ("geo_features", "encoder"), ("geo_detach", False))
+        }
+    name = r["_run"]
+    return {"geo_rotation_only": "rotonly" in name, "geo_features": "fused" if "fused" in name else "encoder",
+            "geo_detach": "detach" in name}  # fmt: skip
+
+
 def pose_features_page(bc: dict[str, Runs], out: Path) -> str | None:
     lines = [f"# {NOT_RUN['pose_features.md'][0]}", ""]
     found = False
@@ -314,12 +329,13 @@ def pose_features_page(bc: dict[str, Runs], out: Path) -> str | None:
         rows = []
         for r in have:
             name, s = r["_run"], r["summary"]
+            p = _policy_options(r)
             rows.append(
                 [
                     name,
-                    "rotation only" if "rotonly" in name else "6-DoF",
-                    "fused" if "fused" in name else "encoder",
-                    "yes" if "detach" in name else "no",
+                    "rotation only" if p["geo_rotation_only"] else "6-DoF",
+                    p["geo_features"],
+                    "yes" if p["geo_detach"] else "no",
                     format_rate(s["success_seen"]),
                     format_rate(s["success_unseen"]),
                     num(s["rot_err_deg"]),
@@ -339,9 +355,9 @@ def pose_features_page(bc: dict[str, Runs], out: Path) -> str | None:
         plot = figure(out / f"pose_features_{group}.png", 2, draw, f"{group}: geometric-head ablations", 6)
         lines += [f"## {group}", "", *_table(header, rows), f"![head ablations]({plot.name})", ""]
         missing = [n for n in HEAD_VARIANTS if n not in runs]
-        lines += missing_note([n for n in missing if "rotonly" in n], "python experiments/bc.py -m +ablation=pose")
+        lines += missing_note([n for n in missing if "rotonly" in n], "python experiments/bc.py -m ablation=pose")
         lines += missing_note(
-            [n for n in missing if "rotonly" not in n], "python experiments/bc.py -m +ablation=features"
+            [n for n in missing if "rotonly" not in n], "python experiments/bc.py -m ablation=features"
         )
     return "\n".join(lines) if found else None
 
@@ -422,7 +438,7 @@ def drift_page(drift: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
         ]
         lines += missing_note(
             [f"{n}-drift" for n in ("baseline", "camvla") if f"{n}-drift" not in runs],
-            "python experiments/bc.py -m +ablation=drift",
+            "python experiments/bc.py -m ablation=drift",
         )
     return "\n".join(lines) if found else None
 
@@ -472,5 +488,5 @@ def off_orbit_page(off: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str 
             f"![off orbit]({plot.name})",
             "",
         ]
-        lines += missing_note(missing, "python experiments/bc.py -m +ablation=off_orbit")
+        lines += missing_note(missing, "python experiments/bc.py -m ablation=off_orbit")
     return "\n".join(lines) if found else None

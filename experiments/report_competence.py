@@ -137,6 +137,63 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+#: The paper's Table 6 variants, in its order.
+VARIANTS = ("baseline", "camvla", "camvla_dagger", "camvla_star", "camvla_ddagger")
+
+
+def _over_seeds(values: list) -> str:
+    """A rate over seeds (mean +- std [t-interval]), or one seed's rate; n/a when missing."""
+    values = [v for v in values if v is not None]
+    if not values:
+        return "n/a"
+    return format_rate(values[0]) if len(values) == 1 else format_seeds(seed_summary(values))
+
+
+def variants_table(rows: list[dict]) -> str:
+    """Paper Table 6 from the runs named after the five variants: frames, execution source, success
+    and relative drop over seeds, and the head's closed-loop error."""
+    by_name = {r["name"]: r for r in rows if r["name"] in VARIANTS}
+    lines = [
+        "| variant | state frame | action frame | hand-eye at execution | seeds | success on training views "
+        "| success on unseen views | relative drop (mean over intervals) | head rot err, closed loop (deg) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in VARIANTS:
+        if name not in by_name:
+            continue
+        results = by_name[name]["results"]
+        p = results[0]["policy"]
+        cells = [_over_seeds([r["summary"][k] for r in results]) for k in ("success_seen", "success_unseen")]
+        drop = _over_seeds([r["summary"]["relative_drop_mean"] for r in results])
+        rot = _mean(r["summary"]["rot_err_deg"] for r in results)
+        lines.append(
+            f"| {name} | {p.get('state_frame', 'base')} | {p['action_frame']} | {p['hand_eye_at_execution']} | "
+            f"{len(results)} | {cells[0]} | {cells[1]} | {drop} | {'n/a' if rot is None else f'{rot:.2f}'} |"
+        )
+    return "\n".join(lines) if len(lines) > 3 else ""
+
+
+def drops_table(rows: list[dict]) -> str:
+    """Paper Table 5: the relative drop ``(max(S_a1, S_a2) - S_unseen) / max(S_a1, S_a2)`` inside each
+    training interval, per run, averaged over its seeds (the mean column: mean +- std over seeds)."""
+    rows = [r for r in rows if r["results"][0].get("relative_drops") and "extra" not in r]
+    if not rows:
+        return ""
+    intervals = [tuple(d["interval"]) for d in rows[0]["results"][0]["relative_drops"]]
+    lines = [
+        "| run | seeds | mean drop | " + " | ".join(f"[{a:+.0f}, {b:+.0f}]" for a, b in intervals) + " |",
+        "|---|---|---|" + "---|" * len(intervals),
+    ]
+    for row in rows:
+        per_seed = [{tuple(d["interval"]): d["drop"] for d in r["relative_drops"]} for r in row["results"]]
+        if any(set(d) != set(intervals) for d in per_seed):
+            continue  # another training grid: another set of intervals
+        cells = [format_rate(_mean(d[i] for d in per_seed)) for i in intervals]
+        mean = _over_seeds([r["summary"]["relative_drop_mean"] for r in row["results"]])
+        lines.append(f"| {row['name']} | {len(per_seed)} | **{mean}** | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def comparisons(rows: list[dict], pairs: list[tuple[str, str]]) -> str:
     by_name = {r["name"]: r for r in rows}
     lines = [
@@ -175,6 +232,22 @@ def page(roots: Path | list[Path], pairs: list[tuple[str, str]] | None = None) -
     ]
     for root, rows in by_root:
         text += [f"## Runs in `{root}`", "", table(rows), ""]
+    main_rows = by_root[0][1]
+    variants = variants_table(main_rows)
+    if variants:
+        text += [
+            "## The five variants (paper Table 6)",
+            "",
+            "From the main runs above. CamVLA-dagger evaluates CamVLA's weights (seed k's) with the ground-truth",
+            "rotation, CamVLA-ddagger CamVLA-star's; the head's error is measured either way. Relative drop: the",
+            "mean over the 12 training intervals of Table 5 (a negative drop: the unseen views did better).",
+            "",
+            variants,
+            "",
+        ]
+    drops = drops_table(main_rows)
+    if drops:
+        text += ["## Relative drop per training interval (paper Table 5)", "", drops, ""]
     rows = [row for _, rows in by_root for row in rows]
     if pairs:
         cmp = comparisons(rows, pairs)

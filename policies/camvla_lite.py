@@ -41,7 +41,8 @@ Example:
     >>> import numpy as np, torch
     >>> from policies import CamVLALite, PolicyConfig
     >>> cfg = PolicyConfig.camvla(language="learned", instructions=("lift the cube",), image_size=32,
-    ...                           encoder_channels=(8, 8), hidden=(32,), geo_hidden=32, crop=0)
+    ...                           encoder_channels=(8, 8), hidden=(32,), geo_hidden=32, crop=0,
+    ...                           object_dim=10)  # the auxiliary object head's width (the data's object state)
     >>> policy = CamVLALite(cfg)
     >>> policy.reset(instruction="lift the cube")
     >>> obs = {"image": np.zeros((48, 48, 3), np.uint8), "proprio": np.zeros(8, np.float32)}
@@ -312,7 +313,8 @@ class CamVLALite(nn.Module):
         if c.aux_object > 0 and c.object_dim < 1:
             raise ValueError(
                 f"PolicyConfig.aux_object={c.aux_object} regresses the object state from the image: it needs "
-                f"object_dim >= 1 (the length of the data's object state), got {c.object_dim}"
+                "object_dim >= 1 (the length of the data's object state: DemoDataset(..., object_state=True)."
+                f"object_dim), got {c.object_dim}; aux_object=0 trains with the paper's losses only"
             )
         self.pool: nn.Module | None = None
         if c.observation == "image":
@@ -796,7 +798,7 @@ class CamVLALite(nn.Module):
             identity = torch.equal(state["hand_eye_rotation"], torch.eye(3)) and not state["hand_eye_translation"].any()
             config["geo_reference"] = "identity" if identity else "mean"
         policy = cls(
-            PolicyConfig.from_dict(config),
+            PolicyConfig.from_saved(config),
             text_encoder=text_encoder,
             instruction_cache=InstructionEmbedding.cache_from_state(checkpoint["instruction_cache"]),
         )

@@ -40,9 +40,11 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from wrappers.hand_eye import HAND_EYE_SOURCES as SOURCES
+
 FRAMES = ("base", "camera")
 OBSERVATIONS = ("image", "state")
-HAND_EYE_SOURCES = ("predicted", "ground_truth", "none")
+HAND_EYE_SOURCES = tuple(s for s in SOURCES if s != "noisy")  # a trained policy's own (noise is an evaluation)
 GEO_FEATURES = ("encoder", "fused")
 GEO_ROT_LOSSES = ("axis_angle", "chordal")
 GEO_REFERENCES = ("identity", "mean")
@@ -75,15 +77,35 @@ PRESETS: dict[str, dict[str, Any]] = {
         "state_frame": "base",
         "hand_eye": "none",
         "geometric_head": False,
+        "aux_object": 0.0,  # no image to regress the object state from
     },
 }
 
+#: Variants that are another variant's network executed with the ground-truth rotation: they
+#: evaluate that variant's weights (bc.py ``weights=<run>``; the ablations' ``${trained_run:...}``).
+TRAINED_AS: dict[str, str] = {"camvla_dagger": "camvla", "camvla_ddagger": "camvla_star"}
+
+#: Values of fields added after some runs were saved: what a saved config without the field was
+#: trained with (:meth:`PolicyConfig.from_saved`), where it differs from today's default.
+SAVED_BEFORE_FIELD: dict[str, Any] = {"aux_object": 0.0, "geo_rot_loss": "axis_angle"}
+
 _TUPLE_FIELDS = ("encoder_channels", "hidden", "head_hidden", "instructions")
+
+#: Fields that say how a trained network is *executed* (its label, the rotation source composing its
+#: camera-frame actions, when the hand-eye is re-predicted, the actions run per chunk), not what it
+#: is: weights trained under one value serve every other (:meth:`PolicyConfig.executed_as`).
+EXECUTION_FIELDS = ("variant", "hand_eye", "hand_eye_refresh", "n_action_steps")
 
 
 @dataclass
 class PolicyConfig:
-    """Every option of :class:`policies.camvla_lite.CamVLALite` (defaults: the ``camvla`` variant).
+    """Every option of :class:`policies.camvla_lite.CamVLALite` (defaults: the ``camvla`` variant, with
+    the competent recipe's choices; the command line's defaults are these, experiments/defaults.py).
+
+    What the network is (:meth:`network`) and how it is executed (:data:`EXECUTION_FIELDS`:
+    ``variant``, ``hand_eye``, ``hand_eye_refresh``, ``n_action_steps``; :meth:`executed_as`) are kept
+    apart: a trained run's weights are evaluated under other execution options with bc.py's
+    ``weights=<run>``.
 
     Raises:
         ValueError: on construction, for any bad value or inconsistent combination; the message
@@ -95,21 +117,32 @@ class PolicyConfig:
     action_frame: str = "camera"  # frame of the predicted delta actions: "base" or "camera"
     state_frame: str = "base"  # frame of obs["proprio"] the policy is trained on: "base" or "camera"
     hand_eye: str = "predicted"  # rotation that composes camera actions: "predicted", "ground_truth", "none"
-    hand_eye_refresh: str = "episode"  # hand-eye between passes: "chunk" (reuse), "step" (rerun), "episode" (first)
+    # hand-eye between passes: "episode" keeps the first pass's (static cameras; the first frame shows the
+    # arm at its start pose, as every demo does: closed-loop error 4.9 -> 2.2 deg on seen views, success
+    # unchanged, McNemar p = 0.63); "chunk" re-predicts every chunk (the paper's; a moving camera needs
+    # it); "step" every step
+    hand_eye_refresh: str = "episode"
     # --- geometric head (paper section 3.3 and supplement) ---------------------------------------
     geometric_head: bool = True  # regress T_base_cam (tau, omega) from the image; required for "predicted"
     geo_features: str = "encoder"  # head input: mean-pooled image-encoder features, or the "fused" trunk output
     geo_detach: bool = False  # stop L_ext's gradient at the head's input (paper ablation; hurts there)
     geo_rotation_only: bool = False  # predict only omega (3,) instead of tau and omega (6,)
-    geo_rot_loss: str = "axis_angle"  # rotation term: paper's |omega - omega*|^2, or "chordal" |R - R*|_F^2
-    geo_reference: str = "identity"  # predict T_base_cam as is (paper), or "mean": relative to the labels' mean pose
+    # rotation term: "chordal" |R - R*|_F^2, or the paper's "axis_angle" |omega - omega*|^2. Our orbit
+    # reaches R_base_cam near 180 deg at one end, where axis-angle labels jump (omega and -omega); the
+    # chordal loss is continuous there (10.1 vs 16.0 deg on the synthetic set)
+    geo_rot_loss: str = "chordal"
+    # "identity": predict T_base_cam as is (the paper); "mean": relative to the training labels' mean pose
+    # (tried on Lift: 30.5% vs 52.2% success, 12.3 vs 10.8 deg closed-loop error, one run each)
+    geo_reference: str = "identity"
     geo_hidden: int = 1024  # hidden width of the head MLP (paper: 1024)
     geo_layers: int = 3  # number of linear layers of the head MLP, GELU between them (paper: 3)
     lambda_ext: float = 0.1  # weight of L_ext in L = L_act + lambda * L_ext (paper: 0.1)
     # --- observation -----------------------------------------------------------------------------
     observation: str = "image"  # "image" (RGB + proprio) or "state" (privileged: proprio + obs["object"], no image)
     object_dim: int = 0  # length of obs["object"] for observation="state" or aux_object > 0 (set from the data)
-    aux_object: float = 0.0  # weight of an auxiliary loss: regress the object state from the image features
+    # weight of an auxiliary loss regressing the object state from the image features (beyond the paper;
+    # training only: 72 -> 95% seen for the baseline on Lift, docs/competence.md); 0 = the paper's losses
+    aux_object: float = 1.0
     # --- image ---------------------------------------------------------------------------------
     encoder: str = "small_conv"  # image encoder: "small_conv" (fast on CPU) or "resnet18" (random init)
     encoder_channels: tuple[int, ...] = (32, 64, 64, 128)  # small_conv widths; the first two convs stride 2
@@ -303,9 +336,32 @@ class PolicyConfig:
             raise ValueError(f"unknown PolicyConfig keys {unknown}; known keys: {sorted(known)}")
         return cls(**dict(data))
 
+    @classmethod
+    def from_saved(cls, data: dict[str, Any]) -> PolicyConfig:
+        """Config of a saved policy or run: as :meth:`from_dict`, with the fields it predates set to
+        what it was trained with (:data:`SAVED_BEFORE_FIELD`) rather than today's defaults."""
+        return cls.from_dict({**{k: v for k, v in SAVED_BEFORE_FIELD.items() if k not in data}, **data})
+
     def replace(self, **changes: Any) -> PolicyConfig:
         """A validated copy with ``changes`` applied."""
         return dataclasses.replace(self, **changes)
+
+    def network(self) -> dict[str, Any]:
+        """What the network *is* (:meth:`to_dict` without :data:`EXECUTION_FIELDS`): two configs with
+        the same network can share weights."""
+        return {k: v for k, v in self.to_dict().items() if k not in EXECUTION_FIELDS}
+
+    def executed_as(self, **execution: Any) -> PolicyConfig:
+        """The same network executed differently: only :data:`EXECUTION_FIELDS` may change
+        (CamVLA-dagger is ``PolicyConfig.camvla().executed_as(variant="camvla_dagger", hand_eye="ground_truth")``).
+
+        Raises:
+            ValueError: a field that changes the network, or a bad value.
+        """
+        network = sorted(set(execution) - set(EXECUTION_FIELDS))
+        if network:
+            raise ValueError(f"executed_as() changes only {EXECUTION_FIELDS}; {network} change the network")
+        return self.replace(**execution)
 
 
 def _choice(name: str, value: Any, choices: tuple[str, ...]) -> None:

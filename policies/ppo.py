@@ -35,12 +35,14 @@ from typing import Any
 
 import numpy as np
 
+from wrappers.hand_eye import HAND_EYE_SOURCES
+
 __all__ = ["PPOConfig", "finetune", "make_env_fn"]
 
 log = logging.getLogger(__name__)
 
 FRAMES = ("camera", "base")
-HAND_EYE = ("predicted", "ground_truth")
+HAND_EYE = tuple(s for s in HAND_EYE_SOURCES if s in ("predicted", "ground_truth"))  # camera-frame fine-tuning
 CHECKPOINT = "ppo.zip"
 #: PPOConfig fields passed to ``stable_baselines3.PPO`` as they are.
 SB3_PPO_ARGS = (
@@ -89,6 +91,8 @@ class PPOConfig:
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     target_kl: float | None = 0.05
+    # std 0.03 in action units, 1.5 mm per step (SB3's std 1 would swamp the BC actions; -2, std 0.14,
+    # already broke every grasp: 0/12 successes before any update)
     log_std_init: float = -3.5
     value_warmup_steps: int = 2048
     checkpoint_every: int = 4096
@@ -272,7 +276,7 @@ def finetune(cfg: PPOConfig) -> dict[str, Any]:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecTransposeImage
 
-    from camvla_suite.experts import INSTRUCTIONS
+    from camvla_suite.tasks import get_task
     from policies.sb3 import CamVLAActorCritic, load_source_policy, policy_kwargs
 
     out_dir = Path(cfg.out_dir)
@@ -289,7 +293,7 @@ def finetune(cfg: PPOConfig) -> dict[str, Any]:
             f"frame actions ({source.config.variant}); fine-tune a baseline BC policy for base-frame actions and a "
             f"CamVLA one for camera-frame actions"
         )
-    instruction = cfg.instruction or INSTRUCTIONS[cfg.task]
+    instruction = cfg.instruction or get_task(cfg.task).instruction
     fns = [make_env_fn(cfg, i, instruction, source.config.state_frame) for i in range(cfg.n_envs)]
     venv = SubprocVecEnv(fns, start_method="spawn") if cfg.n_envs > 1 else DummyVecEnv(fns)
     venv = VecTransposeImage(venv)

@@ -107,20 +107,20 @@ class TrainConfig:
         ValueError: naming the field and the bad value.
     """
 
-    steps: int = 10_000  # optimizer steps in total (a resumed run stops at the same total)
+    steps: int = 12_000  # optimizer steps in total (a resumed run stops at the same total)
     batch_size: int = 64  # samples per step, over all DDP ranks together (divisible by the world size)
-    lr: float = 1e-4  # peak learning rate, reached at the end of the warm-up
+    lr: float = 3e-4  # peak learning rate, reached at the end of the warm-up
     weight_decay: float = 1e-4  # AdamW decoupled weight decay
-    warmup_steps: int = 500  # linear warm-up steps (then cosine decay to 0 at `steps`); <= steps
+    warmup_steps: int = 200  # linear warm-up steps (then cosine decay to 0 at `steps`); <= steps
     grad_clip: float = 1.0  # max global gradient norm; 0 = no clipping
     seed: int = 0  # seeds torch, numpy, python and the batch order
     device: str = "auto"  # "auto" (cuda if available, else cpu), "cpu", "cuda", "cuda:1", ...
     checkpoint_every: int = 1000  # steps between checkpoints (one is always written at the end); 0 = end only
     log_every: int = 50  # steps between TensorBoard / log lines (metrics averaged over the interval)
-    eval_every: int = 0  # steps between validation passes over valid_dataset; 0 = never
+    eval_every: int = 1000  # steps between validation passes over valid_dataset; 0 = never
     num_workers: int = 0  # DataLoader worker processes
     ema: float = 0.0  # decay of an exponential moving average of the weights (0 = off); saved policies are the EMA
-    select_every: int = 0  # steps between snapshots scored by train()'s `selector` (rollouts); 0 = never
+    select_every: int = 2000  # steps between snapshots scored by train()'s `selector` (rollouts); 0 = never
     precision: str = "auto"  # "auto" (bf16 autocast where the hardware has bf16 units, else fp32), "fp32", "bf16"
     out_dir: str | os.PathLike = "outputs/train"  # checkpoint.pt, policy.pt and tb/ go here
 

@@ -43,6 +43,7 @@ class RecordingEnv(gym.Env):
 def tiny_policy_options(instruction: str = "lift the red cube", image_size: int = 32) -> dict:
     """PolicyConfig overrides for a network that steps a real env in about a millisecond."""
     return {
+        "object_dim": 10,  # the auxiliary object head of the default recipe (Lift's object state is 10 wide)
         "language": "learned",
         "instructions": (instruction,),
         "image_size": image_size,

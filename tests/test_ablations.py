@@ -1,5 +1,5 @@
 """The paper's ablations (experiments/conf/ablation/*.yaml): every job of every sweep resolves to a
-valid, uniquely named run; each ablation runs in debug=true; a real multirun reuses weights."""
+valid, uniquely named run; each ablation runs in debug=smoke; a real multirun reuses weights."""
 
 import importlib.util
 import itertools
@@ -34,13 +34,15 @@ def sweep(ablation: str) -> list[list[str]]:
 
 def compose_job(ablation: str, job: list[str], *extra: str, hydra_config: bool = False):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose("bc", overrides=[f"+ablation={ablation}", *job, *extra], return_hydra_config=hydra_config)
+        return compose("bc", overrides=[f"ablation={ablation}", *job, *extra], return_hydra_config=hydra_config)
 
 
-def run_folder(cfg) -> tuple[str, str]:
+def run_folder(cfg, debug: str | None = None) -> tuple[str, str]:
     policy = OmegaConf.to_container(cfg.policy, resolve=True)
     policy["variant"] = bc.variant_name(policy)
-    return str(cfg.out_root), bc.run_name(cfg, policy)
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        reference = bc.reference_config(debug)
+    return str(cfg.out_root), bc.run_name(cfg, policy, reference)
 
 
 def test_there_are_the_paper_ablations():
@@ -99,12 +101,12 @@ def test_every_ablation_runs_in_debug(ablation, tmp_path):
     job = sweep(ablation)[0]
     if ablation == "multitask":  # the Lift job is every other test's; this one collects Door's demos
         job = ["env=Door", "policy=camvla"]
-    overrides = [f"+ablation={ablation}", *job, "eval.workers=1", "train.steps=2"]
+    # weights=null: the eval-only ablations' runs to evaluate (outputs/bc/...) do not exist here
+    overrides = [f"ablation={ablation}", *job, "eval.workers=1", "train.steps=2", "weights=null"]
     proc = run_bc(tmp_path, *overrides)
-    overrides += ["debug=true", f"out_root={tmp_path / 'runs'}", f"data.path={tmp_path / 'data' / 'lift.hdf5'}"]
-    requested = compose_job(ablation, overrides[1:])
-    cfg = bc.apply_debug(requested, overrides)
-    name = run_folder(requested)[1]  # debug sizes do not rename the run
+    overrides += ["debug=smoke", f"out_root={tmp_path / 'runs'}", f"data.path={tmp_path / 'data' / 'lift.hdf5'}"]
+    cfg = compose_job(ablation, overrides[1:])
+    name = run_folder(cfg, "smoke")[1]  # debug sizes do not rename the run
     out_root = str(cfg.out_root)
     info = json.loads((Path(out_root) / f"{cfg.env.task}_Panda" / name / "run.json").read_text())
     assert info["name"] == name and set(info["summary"]) == {name}, proc.stdout[-2000:]
@@ -112,11 +114,11 @@ def test_every_ablation_runs_in_debug(ablation, tmp_path):
 
 @pytest.mark.robosuite
 def test_variants_multirun_trains_once_per_recipe_and_skips_finished_runs(tmp_path):
-    """``-m +ablation=variants`` in debug: CamVLA-dagger and -ddagger take CamVLA's and CamVLA-star's
+    """``-m ablation=variants`` in debug: CamVLA-dagger and -ddagger take CamVLA's and CamVLA-star's
     weights (bit-identical, execution options changed); a second sweep does nothing."""
     import torch
 
-    args = ["-m", "+ablation=variants", "eval.workers=1", "train.steps=2", f"hydra.sweep.dir={tmp_path / 'sweep'}"]
+    args = ["-m", "ablation=variants", "eval.workers=1", "train.steps=2", f"hydra.sweep.dir={tmp_path / 'sweep'}"]
     run_bc(tmp_path, *args)
     runs = tmp_path / "runs" / "Lift_Panda"
     for reused, source in (("camvla_dagger", "camvla"), ("camvla_ddagger", "camvla_star")):
@@ -135,16 +137,31 @@ def test_variants_multirun_trains_once_per_recipe_and_skips_finished_runs(tmp_pa
     assert {p: p.stat().st_mtime_ns for p in runs.rglob("run.json")} == stamps
 
 
-def test_training_key_ignores_execution_options_only():
+def test_training_recipe_ignores_execution_options_only():
     config = OmegaConf.to_container(compose_job("variants", ["policy=camvla"]), resolve=True)
     same = json.loads(json.dumps(config))
     same["policy"].update(hand_eye="ground_truth", variant="camvla_dagger", n_action_steps=1)
     same["train"]["log_every"] = 7
     same["eval"]["episodes"] = 1
-    assert bc.training_key(same) == bc.training_key(config)
+    same["data"]["path"] = "/somewhere/else/" + Path(config["data"]["path"]).name  # the same file, absolute
+    assert bc.training_recipe(same) == bc.training_recipe(config)
     for section, key, value in (("policy", "geo_detach", True), ("train", "steps", 10), ("data", "train_views", "x")):
         other = json.loads(json.dumps(config))
         other[section][key] = value
-        assert bc.training_key(other) != bc.training_key(config), key
+        assert bc.recipe_differences(bc.training_recipe(other), bc.training_recipe(config)) == [
+            f"{section}.{key}: {value!r} vs {config[section][key]!r}"
+        ]
     del same["policy"]["geo_reference"]  # a run saved before the option existed: the default
-    assert bc.training_key(same) == bc.training_key(config)
+    assert bc.training_recipe(same) == bc.training_recipe(config)
+
+
+@pytest.mark.robosuite
+def test_weights_of_another_recipe_are_refused_naming_the_difference(tmp_path):
+    """weights=<run> evaluates a finished run's weights only if it was trained with this recipe."""
+    run_bc(tmp_path, "policy=baseline", "train.steps=2", "eval.workers=1")
+    runs = tmp_path / "runs" / "Lift_Panda"
+    proc = run_bc(tmp_path, "policy=camvla", f"weights={runs / 'baseline'}", "train.steps=2", check=False)
+    assert proc.returncode != 0
+    assert "policy.action_frame: 'base' vs 'camera'" in proc.stderr, proc.stderr[-3000:]
+    missing = run_bc(tmp_path, "policy=camvla_dagger", f"weights={runs / 'camvla'}", check=False)
+    assert "is not a finished bc.py run" in missing.stderr, missing.stderr[-3000:]

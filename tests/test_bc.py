@@ -19,7 +19,7 @@ def run_bc(tmp_path: Path, *overrides: str, check: bool = True) -> subprocess.Co
         sys.executable,
         str(ROOT / "experiments" / "bc.py"),
         *(o for o in overrides if o.startswith("-")),  # Hydra's flags (-m) before the overrides
-        "debug=true",
+        "debug=smoke",
         f"out_root={tmp_path / 'runs'}",
         f"data.path={tmp_path / 'data' / 'lift.hdf5'}",
         f"hydra.run.dir={tmp_path / 'hydra'}",
@@ -38,7 +38,7 @@ def test_bc_debug_runs_end_to_end_and_resumes(tmp_path):
     proc = run_bc(tmp_path, "train.steps=4")
     run = tmp_path / "runs" / "Lift_Panda" / "camvla"
     assert "| camvla | predicted |" in proc.stdout
-    assert (tmp_path / "data" / "lift.hdf5").is_file()  # the command line's data.path beats debug_sizes
+    assert (tmp_path / "data" / "lift.hdf5").is_file()  # the command line's data.path beats debug=smoke's
     for name in (
         "train/policy.pt",
         "train/checkpoint.pt",
@@ -50,7 +50,7 @@ def test_bc_debug_runs_end_to_end_and_resumes(tmp_path):
     ):
         assert (run / name).is_file(), name
     info = json.loads((run / "run.json").read_text())
-    assert info["train"]["steps"] == 4  # train.steps on the command line beats debug_sizes' 6
+    assert info["train"]["steps"] == 4  # train.steps on the command line beats debug=smoke's' 6
     assert info["train_azimuths"] == [-90.0, -45.0, 0.0, 45.0, 90.0]
     assert set(info["stages_s"]) == {"data_s", "train_s", "eval_s"} and all(t >= 0 for t in info["stages_s"].values())
     assert "stages: data " in proc.stdout

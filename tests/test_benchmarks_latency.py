@@ -18,7 +18,7 @@ def load_benchmark():
 
 
 def test_policy_latency_smoke(tmp_path):
-    checkpoint = CamVLALite(PolicyConfig.camvla(language="learned", instructions=(INSTRUCTION,))).save(
+    checkpoint = CamVLALite(PolicyConfig.camvla(language="learned", instructions=(INSTRUCTION,), object_dim=10)).save(
         tmp_path / "camvla.pt"
     )
     out = tmp_path / "latency.json"

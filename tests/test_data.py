@@ -276,7 +276,7 @@ def test_drifting_camera_is_rendered_per_step(lift_demos):
 @pytest.mark.parametrize(
     "kwargs, error, match",
     [
-        ({"task": "Wipe"}, ValueError, "no scripted expert for task 'Wipe'"),
+        ({"task": "Wipe"}, ValueError, "unknown task 'Wipe'; registered tasks"),
         ({"n_demos": 0}, ValueError, "n_demos"),
     ],
 )

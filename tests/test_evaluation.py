@@ -225,3 +225,72 @@ def test_make_eval_env_refuses_predicted_hand_eye_without_a_head(saved):
     policy = CamVLALite.load(saved["baseline"])
     with pytest.raises(ValueError, match="acts in the base frame"):
         _make_eval_env(EnvSpec("Lift"), policy, EvalConfig(views=[0], hand_eye="ground_truth"))
+
+
+# ----------------------------------------------------------------------------------------------
+# Any policy object (evaluation.EvalPolicy), not only CamVLA-lite checkpoints
+# ----------------------------------------------------------------------------------------------
+class _Scripted:
+    """A camera-frame policy that moves along the optical axis and predicts a fixed hand-eye."""
+
+    action_frame = "camera"
+    hand_eye = "predicted"
+    image_size = 32
+    label = "scripted"
+
+    def __init__(self, T_base_cam):
+        self.T_base_cam = np.asarray(T_base_cam, dtype=np.float64)
+        self.resets, self.calls = [], 0
+
+    def reset(self, instruction):
+        self.resets.append(instruction)
+
+    def select_action(self, obs):
+        assert obs["image"].shape == (32, 32, 3)
+        self.calls += 1
+        return np.array([0.0, 0.0, 0.3, 0.0, 0.0, 0.0, -1.0])
+
+    def predict_T_base_cam(self, obs):
+        return self.T_base_cam
+
+
+@pytest.mark.robosuite
+def test_any_policy_object_is_evaluated_and_its_hand_eye_error_measured():
+    """A predictor off by exactly 7 deg about one axis (and 2 cm) is measured at 7 deg and 2 cm."""
+    spec = EnvSpec("Lift", horizon=150)
+    cfg = EvalConfig(views=[30.0], episodes=2, horizon=5, workers=1, progress=False, videos=0)
+    env, _ = _make_eval_env(spec, _Scripted(np.eye(4)), cfg)
+    _, info = env.reset(seed=cfg.seed, options={"view_index": 0})
+    T_gt = info["T_base_cam"]
+    env.close()
+    T = T_gt.copy()
+    T[:3, :3] = T_gt[:3, :3] @ geometry.axis_angle_to_matrix(np.deg2rad(7.0) * np.array([0.0, 1.0, 0.0]))
+    T[:3, 3] += [0.02, 0.0, 0.0]
+    policy = _Scripted(T)
+    res = evaluate(policy, spec, cfg, instruction="lift the red cube")
+    assert res["policy"]["label"] == "scripted" and res["policy"]["path"] is None
+    assert res["policy"]["hand_eye_at_execution"] == "predicted"
+    (row,) = res["per_view"]
+    assert row["rot_err_deg"] == pytest.approx(7.0, abs=1e-6)  # a static camera: the same every step
+    assert row["trans_err_cm"] == pytest.approx(2.0, abs=1e-6)
+    assert policy.resets == ["lift the red cube"] * 2 and policy.calls == sum(e["length"] for e in res["episodes"])
+
+
+def test_a_policy_object_gets_clear_errors():
+    spec = EnvSpec("Lift", horizon=150)
+
+    class NoAction:
+        def reset(self, instruction): ...
+
+    with pytest.raises(TypeError, match="NoAction has no select_action"):
+        evaluate(NoAction(), spec, EvalConfig(views=[0.0], workers=1))
+    with pytest.raises(ValueError, match="hand_eye_refresh='chunk' re-configures a CamVLA-lite policy"):
+        evaluate(_Scripted(np.eye(4)), spec, EvalConfig(views=[0.0], workers=1, hand_eye_refresh="chunk"))
+    unpicklable = _Scripted(np.eye(4))
+    unpicklable.select_action = lambda obs: np.zeros(7)
+    with pytest.raises(ValueError, match="cannot be .*pass EvalConfig\\(workers=1\\)"):
+        evaluate(unpicklable, spec, EvalConfig(views=[0.0, 5.0], workers=2))
+    wrong = _Scripted(np.eye(4))
+    wrong.action_frame = "tool"
+    with pytest.raises(ValueError, match="_Scripted.action_frame must be 'base' or 'camera', got 'tool'"):
+        evaluate(wrong, spec, EvalConfig(views=[0.0], workers=1))

@@ -5,17 +5,22 @@ import pytest
 
 import camvla_suite
 from camvla_suite import geometry
-from camvla_suite.experts import EXPERTS, HORIZONS, INSTRUCTIONS, make_expert
+from camvla_suite.experts import make_expert
 from camvla_suite.experts.base import nearest_symmetric_yaw, topdown_rotation, wrap_angle, yaw_of
+from camvla_suite.tasks import TASKS, Task, get_task, register
 
 SOLVED_TASKS = ["Lift", "Stack", "PickPlaceCan", "Door"]
 
 
 # ---------------------------------------------------------------------- helpers (no simulator)
 def test_registry_and_instructions_cover_the_same_tasks():
-    assert set(EXPERTS) == set(INSTRUCTIONS) == set(HORIZONS)
-    assert all(cls.task == task for task, cls in EXPERTS.items())
-    assert INSTRUCTIONS["Stack"] == "stack the red cube on the green cube"
+    assert list(TASKS) == ["Lift", "Stack", "PickPlaceCan", "Door", "NutAssemblySquare"]
+    assert all(t.expert.task == name for name, t in TASKS.items())
+    assert get_task("Stack").instruction == "stack the red cube on the green cube"
+    with pytest.raises(ValueError, match="expert LiftExpert is for 'Lift'"):
+        register(Task("Stack", TASKS["Lift"].expert, "x", 10, "y"))
+    with pytest.raises(ValueError, match="unknown task 'Reach'; registered tasks"):
+        make_expert("Reach", None)
 
 
 @pytest.mark.parametrize("yaw", [0.0, 0.7, -2.5, 3.1])
@@ -49,7 +54,12 @@ def envs():
         key = (task, robot, base_yaw_deg)
         if key not in cache:
             cache[key] = camvla_suite.make_env(
-                task, robot=robot, camera=None, render_quality="full", horizon=HORIZONS[task], base_yaw_deg=base_yaw_deg
+                task,
+                robot=robot,
+                camera=None,
+                render_quality="full",
+                horizon=get_task(task).horizon,
+                base_yaw_deg=base_yaw_deg,
             )
         return cache[key]
 
@@ -63,7 +73,7 @@ def rollout(env, expert, seed, extra_steps=3):
     obs, _ = env.reset(seed=seed)
     expert.reset()
     first, actions = None, []
-    for t in range(HORIZONS[expert.task]):
+    for t in range(get_task(expert.task).horizon):
         action = expert.act(obs)
         assert action.shape == (7,) and action.dtype == np.float32
         assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0), action
@@ -148,7 +158,7 @@ def test_noise_changes_actions_but_lift_still_succeeds(envs):
 @pytest.mark.robosuite
 def test_unknown_task_or_wrong_env_is_rejected(envs):
     env = envs("Lift")
-    with pytest.raises(ValueError, match=r"no scripted expert for task 'Wipe'; known tasks: \[.*'Lift'.*\]"):
+    with pytest.raises(ValueError, match=r"unknown task 'Wipe'; registered tasks: \[.*'Lift'.*\]"):
         make_expert("Wipe", env)
     with pytest.raises(ValueError, match="Stack expert needs a Stack env"):
         make_expert("Stack", env)
@@ -163,7 +173,7 @@ def test_expert_reports_done_after_its_plan(envs):
     obs, _ = env.reset(seed=8)
     expert.reset()
     phases = []
-    for _ in range(HORIZONS["Lift"]):
+    for _ in range(get_task("Lift").horizon):
         obs, *_ = env.step(expert.act(obs))
         phases.append(expert.phase)
         if expert.done:

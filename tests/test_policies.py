@@ -22,6 +22,7 @@ from policies.encoders import MINILM_DIM, random_shift
 INSTRUCTIONS = ("lift the cube", "open the door")
 #: A network small enough for a CPU unit test; every variant test starts from it.
 TINY = {
+    "aux_object": 0.0,  # the synthetic batches carry no object state (the auxiliary loss has its own tests)
     "language": "learned",
     "instructions": INSTRUCTIONS,
     "image_size": 24,
@@ -222,8 +223,9 @@ def test_loss_act_ignores_padded_steps():
 
 
 def test_ext_loss_formula():
-    """L_ext = mean_b |tau - tau*|^2 + |omega - omega*|^2, compared with the head's raw outputs."""
-    policy = CamVLALite(tiny(crop=0))
+    """L_ext = mean_b |tau - tau*|^2 + |omega - omega*|^2 (the paper's axis-angle loss), compared with the
+    head's raw outputs."""
+    policy = CamVLALite(tiny(crop=0, geo_rot_loss="axis_angle"))
     batch = random_batch()
     terms = policy.compute_losses(batch)
     with torch.no_grad():
@@ -274,7 +276,7 @@ def test_parameter_counts():
     assert baseline.geometric_head_fraction() == 0.0
     assert counts["total"] - baseline.parameter_counts()["total"] == counts["geometric_head"]
     # the paper's head: 3 linear layers, 1024 wide, on the 128 encoder channels -> 6 outputs
-    full = CamVLALite(PolicyConfig.camvla(language="learned", instructions=INSTRUCTIONS))
+    full = CamVLALite(PolicyConfig.camvla(language="learned", instructions=INSTRUCTIONS, aux_object=0.0))
     assert full.parameter_counts()["geometric_head"] == 128 * 1024 + 1024 + 1024 * 1024 + 1024 + 1024 * 6 + 6
     assert 0.0 < full.geometric_head_fraction() < 1.0
 
@@ -680,3 +682,15 @@ def test_auxiliary_object_loss_trains_the_image_pathway_only_in_training():
         CamVLALite(PolicyConfig.baseline(aux_object=0.5))  # the width comes from the data
     with pytest.raises(ValueError, match=r"aux_object=0.5 .* needs observation='image', got 'state'"):
         PolicyConfig.preset("state", object_dim=5, aux_object=0.5, instructions=("lift",))
+
+
+def test_network_and_execution_are_kept_apart():
+    from policies.config import EXECUTION_FIELDS
+
+    camvla = PolicyConfig.camvla()
+    dagger = camvla.executed_as(variant="camvla_dagger", hand_eye="ground_truth", n_action_steps=1)
+    assert dagger.network() == camvla.network() and dagger.hand_eye == "ground_truth"
+    assert not set(EXECUTION_FIELDS) & set(camvla.network())
+    with pytest.raises(ValueError, match=r"\['chunk'\] change the network"):
+        camvla.executed_as(chunk=20)
+    assert PolicyConfig.camvla(chunk=20).network() != camvla.network()

@@ -78,7 +78,7 @@ def test_report_from_fake_runs(tmp_path):
     assert "| camera_bc | 50.0% | 25.0% | 75.0% |" in page  # more placements, all episodes pooled
     # no ablation has run: each page says so, with the command that runs it
     assert "- [Training-view density (paper Table 4; Table 5 per interval)](density.md) (not run yet)" in page
-    assert "`python experiments/bc.py -m +ablation=density`" in (tmp_path / "reports" / "density.md").read_text()
+    assert "`python experiments/bc.py -m ablation=density`" in (tmp_path / "reports" / "density.md").read_text()
     for png in (
         "bc_Lift_Panda_success_vs_azimuth.png",
         "bc_Lift_Panda_hand_eye_error.png",
@@ -159,3 +159,25 @@ def test_ablation_pages_from_fake_runs(tmp_path):
         "drift_Lift_Panda.png",
         "off_orbit_Lift_Panda.png",
     }
+
+
+def test_a_run_is_named_by_its_run_json_not_its_folder(tmp_path):
+    """A density run in a folder called anything is found as baseline-train30 (and an explicit name= wins)."""
+    from policies import PolicyConfig
+
+    def run_json(name=None, train_views="train30"):
+        return {
+            "name": "whatever",
+            "config": {
+                "name": name,
+                "policy": PolicyConfig.baseline().to_dict(),
+                "data": {"train_views": train_views},
+                "eval": {"hand_eye": "policy", "noise_deg": 0.0, "drift": False, "views": None},
+            },
+        }
+
+    bc = tmp_path / "bc" / "Lift_Panda"
+    for folder, info in (("copied_by_hand", run_json()), ("x", run_json(name="my_label", train_views="train15"))):
+        write(bc / folder / "run.json", info)
+        write(bc / folder / "eval" / "results.json", fake_results("baseline", lambda a: 1.0, with_head=False))
+    assert sorted(r["_run"] for r in report.load_bc(tmp_path / "bc")["Lift_Panda"]) == ["baseline-train30", "my_label"]

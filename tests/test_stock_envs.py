@@ -40,8 +40,8 @@ def _raw_lift(base_yaw_deg: float = 0.0, **kwargs):
         use_camera_obs=False,
         hard_reset=False,
         seed=0,
-        **kwargs,
     )
+    options.update(kwargs)
     if base_yaw_deg == 0.0:
         return robosuite.make("Lift", **options)
     # robosuite's Lift with the robot base yawed (camvla_suite's subclass edits only the model)
@@ -158,3 +158,87 @@ def test_two_arm_env_is_refused():
     )
     with pytest.raises(ValueError, match="has 2 robots; only single-arm tasks"):
         CameraCentricAction(raw)
+
+
+# ------------------------------------------------------------------ RandomizeCameraExtrinsics
+def _rendering_lift(base_yaw_deg: float = 0.0, **kwargs):
+    """A stock Lift that renders agentview at 48 px, with robosuite's default hard resets."""
+    return _raw_lift(
+        base_yaw_deg,
+        has_offscreen_renderer=True,
+        use_camera_obs=True,
+        camera_names="agentview",
+        camera_heights=48,
+        camera_widths=48,
+        hard_reset=True,
+        **kwargs,
+    )
+
+
+@pytest.mark.parametrize("wrap", ["gym_wrapper", "raw"])
+def test_randomize_camera_extrinsics_moves_a_stock_env_camera_across_hard_resets(wrap):
+    from camvla_suite import View
+    from wrappers import RandomizeCameraExtrinsics
+
+    raw = _rendering_lift(base_yaw_deg=35.0)
+    stock = GymWrapper(raw, keys=["agentview_image"], flatten_obs=False) if wrap == "gym_wrapper" else raw
+    env = RandomizeCameraExtrinsics(stock, views=[View(azimuth_deg=-60.0), View(azimuth_deg=60.0)])
+    canonical = raw.sim.data.cam_xpos[raw.sim.model.camera_name2id("agentview")].copy()
+    gym_wrapper = env.env  # the user's GymWrapper, or the one the raw env was adapted with
+    images = {}
+    for azimuth in (60.0, -60.0, 60.0):  # a stock env's placements do not repeat with the seed: poses are compared
+        obs, info = env.reset(seed=0, options={"view": View(azimuth_deg=azimuth)})
+        T_expected, _ = env.orbit.camera_pose(View(azimuth_deg=azimuth))
+        # where the (rebuilt) model's camera is, read from MuJoCo here
+        cam = raw.sim.model.camera_name2id("agentview")
+        np.testing.assert_allclose(raw.sim.data.cam_xpos[cam], T_expected[:3, 3], atol=1e-9)
+        np.testing.assert_allclose(info["T_world_cam"], T_expected, atol=1e-9)
+        # the hand-eye in info is the moved camera's in the yawed base frame
+        np.testing.assert_allclose(info["T_base_cam"][:3, :3], _R_ref_cam(raw, "base"), atol=1e-9)
+        # the first observation was rendered from the moved camera (after robosuite rebuilt the model)
+        now = raw._get_observations(force_update=True)
+        if gym_wrapper.flatten_obs:
+            np.testing.assert_array_equal(obs, gym_wrapper._flatten_obs(now))
+        else:
+            np.testing.assert_array_equal(obs["agentview_image"], now["agentview_image"])
+        images[azimuth] = now["agentview_image"]
+    assert np.linalg.norm(canonical - T_expected[:3, 3]) > 0.3
+    assert not np.array_equal(images[60.0], images[-60.0])
+    env.close()
+
+
+def test_camera_frame_actions_through_randomized_stock_camera_reproduce_world_frame_motion():
+    """CameraCentricAction(RandomizeCameraExtrinsics(GymWrapper(raw))): an OSC reading world-frame
+    deltas on a yawed base, driven in the frame of a camera moved by the randomiser."""
+    from camvla_suite import View
+    from wrappers import RandomizeCameraExtrinsics
+
+    controller = _controller(input_ref_frame="world")
+    reference = GymWrapper(_raw_lift(35.0, controller_configs=controller))
+    raw = _raw_lift(35.0, controller_configs=controller)
+    env = CameraCentricAction(
+        RandomizeCameraExtrinsics(GymWrapper(raw), views=View(azimuth_deg=70.0, elevation_deg=10.0)),
+        hand_eye="ground_truth",
+    )
+    reference.reset()
+    env.reset(seed=0)
+    R = _R_ref_cam(raw, "world")
+    rng = np.random.default_rng(4)
+    for _ in range(STEPS):
+        a_ref = np.concatenate([rng.uniform(-0.4, 0.4, 6), [rng.choice([-1.0, 1.0])]])
+        reference.step(a_ref)
+        _, _, _, _, info = env.step(np.concatenate([R.T @ a_ref[:3], R.T @ a_ref[3:6], a_ref[6:]]))
+        np.testing.assert_allclose(raw.sim.data.qpos, reference.env.sim.data.qpos, rtol=0, atol=1e-9)
+    assert info["view"]["azimuth_deg"] == 70.0
+    env.close()
+    reference.close()
+
+
+def test_randomize_camera_extrinsics_refuses_a_non_robosuite_env():
+    import gymnasium as gym
+
+    from camvla_suite import View
+    from wrappers import RandomizeCameraExtrinsics
+
+    with pytest.raises(TypeError, match="needs our env \\(make_env\\), robosuite's GymWrapper or a robosuite env"):
+        RandomizeCameraExtrinsics(gym.make("CartPole-v1"), views=View(azimuth_deg=0.0))

@@ -18,6 +18,7 @@ from policies.training import CHECKPOINT_NAME, POLICY_NAME, TrainConfig, lr_sche
 
 INSTRUCTIONS = ("lift the cube", "open the door")
 TINY = {
+    "aux_object": 0.0,  # the synthetic batches carry no object state (the auxiliary loss has its own tests)
     "language": "learned",
     "instructions": INSTRUCTIONS,
     "image_size": 16,

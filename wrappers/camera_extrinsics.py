@@ -8,7 +8,12 @@ view as a dict: azimuth, elevation, radius, roll, fovy, look-at offset, seen) an
 ``T_base_cam`` and ``intrinsics`` (from the adapter) describe the camera that took ``obs``. The
 observation never contains the hand-eye.
 
-Needs: an env whose ``unwrapped`` is a :class:`camvla_suite.adapter.RobosuiteAdapter`.
+Works around :func:`camvla_suite.make_env` (whose adapter reports ``T_base_cam``), robosuite's own
+``GymWrapper`` and a raw robosuite env (adapted with ``GymWrapper``, logged). For a stock env the
+camera to move is an argument (default: its first camera), the move is re-applied inside robosuite's
+reset before the first observation is rendered (:meth:`camvla_suite.adapter.CameraRig.keep_across_resets`),
+and ``info`` gains ``T_base_cam`` of that camera, read from the live simulation exactly as the
+adapter reads it (:class:`wrappers.stock_env.LiveFrames`).
 
 Example:
     >>> import camvla_suite
@@ -32,26 +37,30 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from camvla_suite.adapter import RobosuiteAdapter
-from camvla_suite.envs import make_orbit
+from camvla_suite.adapter import CameraRig, RobosuiteAdapter, camera_pose
+from camvla_suite.envs import make_orbit, orbit_around
 from camvla_suite.views import DriftingCamera, View, ViewGrid, ViewSampler
+from wrappers.stock_env import LiveFrames, as_gymnasium, find_robosuite_env
 
 
 class RandomizeCameraExtrinsics(gym.Wrapper):
     """Move the observing camera to a random view on every reset (see the module docstring).
 
     Args:
-        env: env whose ``unwrapped`` is a :class:`RobosuiteAdapter`.
+        env: our env (a :class:`RobosuiteAdapter` underneath), robosuite's ``GymWrapper``, or a raw
+            robosuite env.
         views: a :class:`ViewGrid` or sequence of views (one drawn uniformly per episode), a
             :class:`ViewSampler` (continuous), or a single :class:`View` (fixed).
         pivot: orbit pivot, ``"workspace"`` (default), ``"base"`` or a world point; see
             :func:`camvla_suite.envs.make_orbit`.
         drift: a :class:`DriftingCamera` to move the camera during the episode, or None.
-        camera: the camera to move (default: the observing camera).
+        camera: the camera to move (default: our env's observing camera; a stock env's first camera).
 
     Raises:
-        TypeError: ``env`` does not sit on a RobosuiteAdapter, or ``views`` has the wrong type.
-        ValueError: an empty view list, a bad pivot, or a camera that cannot move.
+        TypeError: ``env`` is neither our env nor a robosuite env (or wraps none), or ``views`` has
+            the wrong type.
+        ValueError: an empty view list, a bad pivot, an unknown camera or one that cannot move; a
+            stock env whose arm is not a single delta OSC_POSE in the base or world frame.
 
     ``reset(options={"view": View(...)})`` or ``options={"view_index": i}`` picks the episode's view
     (evaluation over a grid does this).
@@ -65,10 +74,14 @@ class RandomizeCameraExtrinsics(gym.Wrapper):
         drift: DriftingCamera | None = None,
         camera: str | None = None,
     ):
+        env = as_gymnasium(env)
         super().__init__(env)
-        if not isinstance(env.unwrapped, RobosuiteAdapter):
+        adapter = env.unwrapped if isinstance(env.unwrapped, RobosuiteAdapter) else None
+        rs_env = None if adapter is not None else find_robosuite_env(env)
+        if adapter is None and rs_env is None:
             raise TypeError(
-                f"RandomizeCameraExtrinsics needs a RobosuiteAdapter underneath, got {type(env.unwrapped).__name__}"
+                "RandomizeCameraExtrinsics needs our env (make_env), robosuite's GymWrapper or a robosuite env, "
+                f"got {type(env.unwrapped).__name__}"
             )
         if isinstance(views, View):
             views = ViewGrid([views], name="fixed")
@@ -82,10 +95,20 @@ class RandomizeCameraExtrinsics(gym.Wrapper):
             raise TypeError(f"drift must be a DriftingCamera or None, got {type(drift).__name__}")
         self.views = views
         self.drift = drift
-        self.camera = camera or env.unwrapped.camera
-        if self.camera is None:
-            raise ValueError("RandomizeCameraExtrinsics needs a camera to move; the env was made with camera=None")
-        self.orbit = make_orbit(env, self.camera, pivot)
+        #: The live hand-eye of a stock robosuite env (None for ours: its adapter reports it).
+        self.frames = LiveFrames(rs_env, camera) if rs_env is not None else None
+        if adapter is not None:
+            self.camera = camera or adapter.camera
+            if self.camera is None:
+                raise ValueError("RandomizeCameraExtrinsics needs a camera to move; the env was made with camera=None")
+            self.rig = adapter.rig
+            self.orbit = make_orbit(env, self.camera, pivot)
+        else:
+            self.camera = self.frames.camera
+            self.rig = CameraRig(rs_env)
+            self.rig.keep_across_resets()  # robosuite's reset renders the first observation itself
+            self.orbit = orbit_around(rs_env, *self.rig.canonical_pose(self.camera), pivot)
+        self._rs_env = rs_env if adapter is None else adapter.rs_env
         self._rng = np.random.default_rng()
         self._track = None
         self._view: View | None = None
@@ -136,14 +159,15 @@ class RandomizeCameraExtrinsics(gym.Wrapper):
 
     def _move(self, view: View):
         T_world_cam, fovy = self.orbit.camera_pose(view)
-        self.env.unwrapped.set_camera_pose(T_world_cam, fovy_deg=fovy, camera=self.camera)
+        self.rig.set_pose(self.camera, T_world_cam, fovy_deg=fovy)
         self._view = view
 
     def _annotate(self, info: dict[str, Any]) -> dict[str, Any]:
-        adapter = self.env.unwrapped
         info = dict(info)
         info["view"] = self._view.to_dict()
-        info["T_world_cam"] = adapter.T_world_cam(self.camera)
-        if self.camera != adapter.camera:  # the adapter's hand-eye describes its observing camera
-            info[f"T_base_cam_{self.camera}"] = adapter.T_base_cam(self.camera)
+        info["T_world_cam"] = camera_pose(self._rs_env.sim, self.camera)
+        if self.frames is not None:  # a stock env reports no hand-eye: the moved camera's, from the live state
+            info["T_base_cam"] = self.frames.T_base_cam()
+        elif self.camera != self.env.unwrapped.camera:  # the adapter's hand-eye describes its observing camera
+            info[f"T_base_cam_{self.camera}"] = self.env.unwrapped.T_base_cam(self.camera)
         return info

@@ -29,6 +29,12 @@ import numpy as np
 
 from camvla_suite import geometry
 
+#: The one vocabulary of hand-eye sources, used by the wrappers, the policy configs, the evaluation and
+#: PPO (each accepts the subset that makes sense for it): ``"predicted"`` (a policy's geometric head),
+#: ``"ground_truth"`` (``info["T_base_cam"]``), ``"noisy"`` (the ground truth turned by ``noise_deg``),
+#: ``"none"`` (base-frame actions: no rotation is composed).
+HAND_EYE_SOURCES = ("predicted", "ground_truth", "noisy", "none")
+
 
 class HandEyeSource(Protocol):
     """Anything with ``rotation(obs, info, rng) -> R_base_cam (3, 3)``."""

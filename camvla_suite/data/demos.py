@@ -287,7 +287,7 @@ def collect_demos(
     """Roll out the task's scripted expert until the file holds ``n_demos`` demos.
 
     Args:
-        task: robosuite task with a scripted expert (:data:`camvla_suite.experts.EXPERTS`).
+        task: a registered task (:data:`camvla_suite.tasks.TASKS`).
         n_demos: demos the file must hold at the end (with ``resume``, counting those already there).
         path: the HDF5 file.
         robot: robot name.
@@ -306,16 +306,16 @@ def collect_demos(
         FileExistsError: ``path`` exists and ``resume`` is False.
     """
 
-    from camvla_suite.experts import EXPERTS, HORIZONS, INSTRUCTIONS, make_expert
+    from camvla_suite.experts import make_expert
+    from camvla_suite.tasks import get_task
 
-    if task not in EXPERTS:
-        raise ValueError(f"no scripted expert for task {task!r}; known: {sorted(EXPERTS)}")
+    registered = get_task(task)  # raises for an unknown task, naming the registered ones
     if int(n_demos) < 1:
         raise ValueError(f"n_demos must be >= 1, got {n_demos}")
     if int(commit_every) < 1:
         raise ValueError(f"commit_every must be >= 1, got {commit_every}")
     path = Path(path)
-    spec = EnvSpec(task, robot, int(seed), float(base_yaw_deg), int(horizon or HORIZONS[task]))
+    spec = EnvSpec(task, robot, int(seed), float(base_yaw_deg), int(horizon or registered.horizon))
     start_episode, existing = 0, 0
     if path.exists():
         if not resume:
@@ -342,7 +342,7 @@ def collect_demos(
             if not copy:
                 data.attrs["camvla_format"] = FORMAT
                 data.attrs["env_args"] = json.dumps(spec.env_args(env.unwrapped.rs_env))
-                data.attrs["instruction"] = INSTRUCTIONS[task]
+                data.attrs["instruction"] = registered.instruction
                 data.attrs["total"] = 0
             n = len(demo_names(f))
             for i, episode in enumerate(pending):

@@ -33,9 +33,6 @@ from camvla_suite.experts.door import DoorExpert
 from camvla_suite.experts.tabletop import LiftExpert, NutAssemblySquareExpert, PickPlaceCanExpert, StackExpert
 
 __all__ = [
-    "EXPERTS",
-    "HORIZONS",
-    "INSTRUCTIONS",
     "DoorExpert",
     "LiftExpert",
     "NutAssemblySquareExpert",
@@ -45,29 +42,12 @@ __all__ = [
     "make_expert",
 ]
 
-#: Expert class per robosuite task.
-EXPERTS: dict[str, type[ScriptedExpert]] = {
-    cls.task: cls for cls in (LiftExpert, StackExpert, PickPlaceCanExpert, DoorExpert, NutAssemblySquareExpert)
-}
-
-#: Language instruction per task (robosuite's colours: Lift's and Stack's cubeA are red, cubeB green).
-INSTRUCTIONS: dict[str, str] = {
-    "Lift": "lift the red cube",
-    "Stack": "stack the red cube on the green cube",
-    "PickPlaceCan": "put the can in its bin",
-    "Door": "open the door",
-    "NutAssemblySquare": "fit the square nut onto the square peg",
-}
-
-#: Episode lengths (20 Hz control steps) that leave the experts room for a retry.
-HORIZONS: dict[str, int] = {"Lift": 150, "Stack": 250, "PickPlaceCan": 300, "Door": 200, "NutAssemblySquare": 400}
-
 
 def make_expert(task: str, env: Any, noise: float = 0.0, rng: np.random.Generator | None = None) -> ScriptedExpert:
-    """The scripted expert of a task.
+    """The scripted expert of a task (:data:`camvla_suite.tasks.TASKS` says which).
 
     Args:
-        task: robosuite task name, a key of :data:`EXPERTS`.
+        task: a registered robosuite task name.
         env: that task's env from :func:`camvla_suite.make_env` (any robot, any base yaw).
         noise: std of Gaussian noise added to the translation and rotation action components.
         rng: generator of that noise.
@@ -78,9 +58,10 @@ def make_expert(task: str, env: Any, noise: float = 0.0, rng: np.random.Generato
     Raises:
         ValueError: unknown task, or an env made for another task.
     """
-    if task not in EXPERTS:
-        raise ValueError(f"no scripted expert for task {task!r}; known tasks: {sorted(EXPERTS)}")
+    from camvla_suite.tasks import get_task  # the registry imports the expert classes from here
+
+    expert = get_task(task).expert
     # make_env subclasses the task class (base rotation, fast rendering): look through the MRO.
     if not any(cls.__name__ == task for cls in type(env.unwrapped.rs_env).__mro__):
         raise ValueError(f"the {task} expert needs a {task} env, got {type(env.unwrapped.rs_env).__name__}")
-    return EXPERTS[task](env, noise=noise, rng=rng)
+    return expert(env, noise=noise, rng=rng)

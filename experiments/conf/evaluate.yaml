@@ -3,6 +3,7 @@
 # python experiments/evaluate.py checkpoint=... eval.hand_eye=noisy eval.noise_deg=10
 # python experiments/evaluate.py checkpoint=... eval.drift=true
 defaults:
+  - /_defaults/eval     # evaluation.EvalConfig's defaults
   - env: Lift           # used only when the checkpoint has no run.json beside its run (bc.py writes one)
   - _self_
 
@@ -10,19 +11,8 @@ checkpoint: ???         # a policy.pt, or a list of them (compared on one plot)
 out_dir: null           # null = outputs/evaluate/<first label>_<time>
 train_interval_deg: null  # null = from run.json (else 15); marks views seen / unseen
 
-eval:
+eval:                   # defaults: evaluation.EvalConfig's (experiments/defaults.py)
   views: null           # null = the 5-deg test grid vs the training interval; or a grid name / list of azimuths
-  episodes: 10
-  seed: 1000000
-  hand_eye: policy      # policy (the variant's own) / predicted / ground_truth / noisy
-  noise_deg: 0.0
-  hand_eye_refresh: null  # null: as the policy was configured; chunk / step / episode (the first pass's, kept)
-  drift: false
-  drift_amplitude_deg: 10.0
-  horizon: null
-  workers: 0
-  videos: 4
-  progress: true
 
 hydra:
   run:

@@ -3,8 +3,9 @@
 # rotation perturbed by exactly noise_deg about a random axis, re-sampled every step. The 7 views of
 # the 30-deg grid x 15 episodes per level (105 rollouts); the baseline's level comes from its own run on the same
 # views and episodes (the evaluation seeds are shared).
-#   python experiments/bc.py -m +ablation=noise
+#   python experiments/bc.py -m ablation=noise
 skip_done: true
+weights: outputs/bc/${env.task}_${env.robot}/${policy.variant}   # the variants ablation's runs (train them first)
 policy: {hand_eye: ground_truth}
 out_root: outputs/ablations/noise
 eval:
