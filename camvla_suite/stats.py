@@ -92,6 +92,35 @@ def seed_summary(rates: Sequence[float]) -> dict[str, Any]:
     }
 
 
+def paired_seeds(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]:
+    """Paired t-test over training seeds: seed k of A against seed k of B.
+
+    The McNemar test on pooled episodes treats every episode as independent and so ignores how much
+    a result moves from one training to the next; this one asks whether the per-seed differences
+    ``a_k - b_k`` are centred away from 0 given their spread (it needs >= 2 seeds).
+
+    >>> r = paired_seeds([0.9, 0.8, 0.7], [0.8, 0.7, 0.7])
+    >>> round(r["mean"], 4), [round(x, 3) for x in r["ci95"]], round(r["p_value"], 3)
+    (0.0667, [-0.077, 0.21], 0.184)
+
+    Raises:
+        ValueError: different numbers of seeds, fewer than 2, or a rate outside [0, 1].
+    """
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 1 or a.size < 2:
+        raise ValueError(f"paired_seeds needs the same >= 2 seeds on both sides, got {a.size} and {b.size}")
+    for v in (a, b):
+        if np.any(~np.isfinite(v)) or np.any((v < 0) | (v > 1)):
+            raise ValueError(f"rates must be in [0, 1], got {v.tolist()}")
+    from scipy import stats
+
+    d = a - b
+    mean, std = float(d.mean()), float(d.std(ddof=1))
+    half = _t95(d.size - 1) * std / math.sqrt(d.size)
+    p = 1.0 if std == 0 else float(2 * stats.t.sf(abs(mean) / (std / math.sqrt(d.size)), d.size - 1))
+    return {"n_seeds": int(d.size), "mean": mean, "std": std, "ci95": [mean - half, mean + half], "p_value": p}
+
+
 def mcnemar(a: Sequence[bool], b: Sequence[bool]) -> dict[str, Any]:
     """Exact two-sided McNemar test of paired binary outcomes (episode ``i`` of ``a`` and of ``b``
     started from the same state).

@@ -66,15 +66,27 @@ _REFERENCE = None  # bc.yaml's defaults, composed once
 
 def load_bc(root: Path) -> dict[str, list[dict]]:
     """task_robot -> results of every BC run (sorted: baseline first, then by name). A run is named
-    by its ``run.json`` (:func:`run_identity`); the folder name only for a run without one."""
+    by its ``run.json`` (:func:`run_identity`); the folder name only for a run without one. A
+    ``seeds=[...]`` run enters the single-run pages with its lowest finished seed (labelled so);
+    ``report_competence`` aggregates all of its seeds."""
     runs = defaultdict(list)
-    for path in sorted(root.glob("*/*/eval/results.json")):
+    single = sorted(root.glob("*/*/eval/results.json"))
+    seeded = {}
+    for path in sorted(root.glob("*/*/seed*/eval/results.json"), key=lambda p: int(p.parent.parent.name[4:])):
+        seeded.setdefault(path.parent.parent.parent, path)  # the lowest seed per run
+    for path in [*single, *seeded.values()]:
         res = json.loads(path.read_text())
-        info_path = path.parent.parent / "run.json"
+        run_dir = path.parent.parent
+        info_path = run_dir / "run.json"
         info = json.loads(info_path.read_text()) if info_path.is_file() else None
-        res["_run"] = run_identity(info) if info is not None else path.parent.parent.name
+        res["_run"] = run_identity(info) if info is not None else run_dir.name
         res["_config"] = None if info is None else info["config"]
-        runs[path.parent.parent.parent.name].append(res)
+        group = run_dir.parent.name
+        if run_dir.name.startswith("seed") and run_dir in [p.parent.parent for p in seeded.values()]:
+            group = run_dir.parent.parent.name
+            res["_run"] = res["_run"].removesuffix(f"/{run_dir.name}")  # a seed's explicit name: <run>/seed<k>
+            res["policy"] = {**res["policy"], "label": f"{res['_run']} ({run_dir.name})"}
+        runs[group].append(res)
     for group in runs.values():
         group.sort(key=lambda r: (r["_run"] != "baseline", r["_run"]))
     return dict(runs)
@@ -213,6 +225,10 @@ def _by_run(groups: dict[str, list[dict]]) -> dict[str, dict[str, dict]]:
 #: Pairs of competence runs compared on identical episodes (run names under the competence root).
 COMPETENCE_PAIRS = [
     ("camvla", "baseline"),  # the main comparison (outputs/competence, seed k vs seed k)
+    ("camvla", "camvla_dagger"),  # Table 6: predicted vs ground-truth rotation, the same weights
+    ("camvla_star", "camvla"),  # calibrated (camera-frame) state vs base-frame state
+    ("camvla_ddagger", "camvla_star"),
+    ("camvla_dagger", "baseline"),  # camera-frame actions with a perfect hand-eye vs base-frame actions
     ("e6_baseline_aux", "e3_baseline_t01 (last)"),  # the auxiliary object loss (outputs/exp)
     ("e3_baseline_t01 (last)", "e4_camvla_t01"),
     ("e4_camvla_t01", "e1_camvla_12k"),  # the keypoint temperature

@@ -83,6 +83,11 @@ def matched_success(results: dict, like: dict, azimuths: Iterable[float] | None 
     return float(np.mean(hits)) if keys and len(hits) == len(keys) else None
 
 
+def _rate(summary: dict, key: str) -> str:
+    """A success rate of a run's summary with its Wilson interval (as evaluated)."""
+    return format_rate(summary[key], ci=summary.get(f"{key}_ci95"))
+
+
 def mean_success(results: dict) -> float:
     return float(np.mean([e["success"] for e in results["episodes"]]))
 
@@ -153,8 +158,8 @@ def variants_page(bc: dict[str, Runs], out: Path, plot_success) -> str | None:
                     p.get("state_frame", "base"),
                     p["action_frame"],
                     p["hand_eye_at_execution"],
-                    format_rate(s["success_seen"]),
-                    format_rate(s["success_unseen"]),
+                    _rate(s, "success_seen"),
+                    _rate(s, "success_unseen"),
                     format_rate(s["relative_drop_mean"]),
                     num(s["rot_err_deg"]),
                     num(s["trans_err_cm"]),
@@ -194,8 +199,8 @@ def density_page(bc: dict[str, Runs], out: Path, drop_table) -> str | None:
                     [
                         f"{interval} deg",
                         v,
-                        format_rate(s["success_seen"]),
-                        format_rate(s["success_unseen"]),
+                        _rate(s, "success_seen"),
+                        _rate(s, "success_unseen"),
                         format_rate(s["relative_drop_mean"]),
                         num(s["rot_err_deg"]),
                         num(s["trans_err_cm"]),
@@ -272,8 +277,8 @@ def noise_page(noise: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
         success = [mean_success(r) for r in sweep]
         refs = {name: bc.get(group, {}).get(name) for name in ("baseline", "camvla")}
         refs = {n: matched_success(r, sweep[0]) for n, r in refs.items() if r is not None}
-        rows = [[f"{d:g}", format_rate(s)] for d, s in zip(levels, success, strict=True)]
         eps = len(sweep[0]["episodes"])
+        rows = [[f"{d:g}", format_rate(s, len(r["episodes"]))] for d, s, r in zip(levels, success, sweep, strict=True)]
         views = sweep[0]["summary"]["views"]
 
         def draw(axes, levels=levels, success=success, refs=refs):
@@ -289,7 +294,7 @@ def noise_page(noise: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
             ax.set_ylim(0, 100)
 
         plot = figure(out / f"noise_{group}.png", 1, draw, f"{group}: {views} views x {eps // views} episodes", 8)
-        ref_text = ", ".join(f"{n} {format_rate(v)}" for n, v in refs.items() if v is not None)
+        ref_text = ", ".join(f"{n} {format_rate(v, eps)}" for n, v in refs.items() if v is not None)
         lines += [
             f"## {group}",
             "",

@@ -18,7 +18,7 @@ import argparse
 import json
 from pathlib import Path
 
-from camvla_suite.stats import format_rate, format_seeds, mcnemar, seed_summary
+from camvla_suite.stats import format_rate, format_seeds, mcnemar, paired_seeds, seed_summary
 
 
 def load_rows(root: Path) -> list[dict]:
@@ -113,11 +113,21 @@ def paired(a: dict, b: dict, seen: bool | None) -> dict | None:
     return mcnemar(xs, ys) if xs else None
 
 
+def _wall_minutes(row: dict) -> str:
+    """Mean wall time of a seed (data + train and selection + evaluation, from ``run.json``'s
+    ``stages_s``; runs saved before it was recorded: n/a). A run on another's weights only evaluates."""
+    times = [sum(i["stages_s"].values()) / 60 for i in row["info"] if i.get("stages_s")]
+    if not times or "extra" in row:
+        return "n/a"
+    return f"{sum(times) / len(times):.0f}"
+
+
 def table(rows: list[dict]) -> str:
     lines = [
         "| run | policy | training views | keypoint temperature | steps (chosen) | seeds | test views x placements "
-        "| success on training views | success on unseen views | head rot err, closed loop (deg) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| success on training views | success on unseen views | head rot err, closed loop (deg) "
+        "| wall time per seed (min) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         d = describe(row["info"][0])
@@ -132,7 +142,8 @@ def table(rows: list[dict]) -> str:
             f"| {row['name']} | {d['variant']} | {d['train_views']} | "
             f"{d['temperature'] if d['observation'] == 'image' else 'n/a'} | {steps} | {len(row['results'])} | "
             f"{s0['views']} x {eps} | {_rate_cell(row['results'], 'success_seen')} | "
-            f"{_rate_cell(row['results'], 'success_unseen')} | {'n/a' if rot is None else f'{rot:.2f}'} |"
+            f"{_rate_cell(row['results'], 'success_unseen')} | {'n/a' if rot is None else f'{rot:.2f}'} | "
+            f"{_wall_minutes(row)} |"
         )
     return "\n".join(lines)
 
@@ -194,11 +205,22 @@ def drops_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _seed_difference(a: dict, b: dict, key: str) -> str:
+    """``seeds | mean difference [t-interval] | p`` of the paired t-test over seeds (1 seed: n/a)."""
+    n = min(len(a["results"]), len(b["results"]))
+    if n < 2:
+        return f"{n} | n/a | n/a"
+    t = paired_seeds([r["summary"][key] for r in a["results"][:n]], [r["summary"][key] for r in b["results"][:n]])
+    lo, hi = t["ci95"]
+    return f"{n} | {100 * t['mean']:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] | {t['p_value']:.2g}"
+
+
 def comparisons(rows: list[dict], pairs: list[tuple[str, str]]) -> str:
     by_name = {r["name"]: r for r in rows}
     lines = [
-        "| A | B | views | episodes | A only | B only | A | B | McNemar p |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| A | B | views | episodes | A only | B only | A | B | McNemar p "
+        "| seeds | A - B over seeds [95% t] | paired t p |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for a, b in pairs:
         if a not in by_name or b not in by_name:
@@ -207,9 +229,10 @@ def comparisons(rows: list[dict], pairs: list[tuple[str, str]]) -> str:
             t = paired(by_name[a], by_name[b], seen)
             if t is None:
                 continue
+            seeds = _seed_difference(by_name[a], by_name[b], "success_seen" if seen else "success_unseen")
             lines.append(
                 f"| {a} | {b} | {label} | {t['n']} | {t['a_only']} | {t['b_only']} | {100 * t['rate_a']:.1f}% | "
-                f"{100 * t['rate_b']:.1f}% | {t['p_value']:.2g} |"
+                f"{100 * t['rate_b']:.1f}% | {t['p_value']:.2g} | {seeds} |"
             )
     return "\n".join(lines) if len(lines) > 2 else ""
 
@@ -228,6 +251,8 @@ def page(roots: Path | list[Path], pairs: list[tuple[str, str]] | None = None) -
         "training seeds a cell is mean +- std over seeds [95% t-interval of the mean], with one it is the",
         "rate [95% Wilson interval] of its episodes (episode j of every view starts from the same",
         "placement, so a one-seed interval over views is optimistic when success depends on the placement).",
+        "Wall time: data, training with checkpoint selection, and evaluation on 2 cores, from `run.json`; for a",
+        "run that was interrupted and resumed, only its last process (runs sharing the cores took longer).",
         "",
     ]
     for root, rows in by_root:

@@ -351,6 +351,7 @@ def test_geometric_head_learns_camera_rotation():
         crop=0,
         chunk=1,
         n_action_steps=1,
+        aux_object=0.0,  # synthetic views: no object state to regress
     )
     policy = CamVLALite(cfg)
 

@@ -28,6 +28,11 @@ def bc_policies(tmp_path_factory):
             {
                 "action": {"mean": rng.normal(0, 0.1, 7), "std": rng.uniform(0.2, 1.0, 7)},
                 "proprio": {"mean": rng.normal(0, 0.1, 8), "std": rng.uniform(0.1, 1.0, 8)},
+                # the auxiliary object head of the default recipe (unused by PPO)
+                "object": {
+                    "mean": rng.normal(0, 0.1, TINY["object_dim"]),
+                    "std": rng.uniform(0.1, 1.0, TINY["object_dim"]),
+                },
             }
         )
         paths[name] = str(policy.save(folder / f"{name}.pt"))

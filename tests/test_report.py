@@ -134,9 +134,12 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     assert "| camvla-train30 |" not in index and "| camvla_dagger | ground_truth |" not in index.replace(
         "predicted", ""
     )
-    assert "| camvla_dagger | base | camera | predicted | 100.0% | 100.0% |" in pages["variants.md"]
+    assert (
+        "| camvla_dagger | base | camera | predicted | 100.0% [83.9, 100.0] | 100.0% [89.3, 100.0] |"
+        in pages["variants.md"]
+    )
     assert "Not run yet: camvla_star, camvla_ddagger." in pages["variants.md"]
-    assert "| 30 deg | camvla | 50.0% | 50.0% |" in pages["density.md"]
+    assert "| 30 deg | camvla | 50.0% [29.9, 70.1] | 50.0% [33.6, 66.4] |" in pages["density.md"]
     assert (
         "Not run yet: camvla_dagger-train30, baseline-train45, camvla-train45, camvla_dagger-train45."
         in pages["density.md"]
@@ -144,7 +147,8 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     assert "| Lift | 50.0% | 75.0% |" in pages["multitask.md"] and "| Stack | 25.0% | 50.0% |" in pages["multitask.md"]
     assert "| **mean (tasks run)** | 37.5% | 62.5% |" in pages["multitask.md"]
     # noise: one row per level; the baseline's level on the same episodes (5 views x 4 seeds)
-    assert "| 10 | 75.0% |\n" in pages["noise.md"] and "baseline 50.0%, camvla 75.0%" in pages["noise.md"]
+    assert "| 10 | 75.0% [53.1, 88.8] |\n" in pages["noise.md"]  # 20 rollouts per level, Wilson
+    assert "baseline 50.0% [29.9, 70.1], camvla 75.0% [53.1, 88.8]" in pages["noise.md"]
     assert "| camvla-rotonly | rotation only | encoder | no | 25.0% |" in pages["pose_features.md"]
     assert "| camvla | 75.0% | 75.0% | 25.0% | 25.0% |" in pages["drift.md"]
     assert "| camvla | 75.0% | 50.0% (3.0 deg) | n/a |" in pages["off_orbit.md"]
