@@ -173,12 +173,15 @@ def variants_table(rows: list[dict]) -> str:
         if name not in by_name:
             continue
         results = by_name[name]["results"]
-        p = results[0]["policy"]
+        trained = by_name[name]["info"][0]["policy"]  # run.json: what the network is and how it ran
+        p = {**trained, **results[0].get("policy", {})}
+        p.setdefault("hand_eye_at_execution", trained.get("hand_eye", "n/a"))
         cells = [_over_seeds([r["summary"][k] for r in results]) for k in ("success_seen", "success_unseen")]
-        drop = _over_seeds([r["summary"]["relative_drop_mean"] for r in results])
+        drop = _over_seeds([r["summary"].get("relative_drop_mean") for r in results])
         rot = _mean(r["summary"]["rot_err_deg"] for r in results)
         lines.append(
-            f"| {name} | {p.get('state_frame', 'base')} | {p['action_frame']} | {p['hand_eye_at_execution']} | "
+            f"| {name} | {p.get('state_frame', 'base')} | {p.get('action_frame', 'base')} | "
+            f"{p['hand_eye_at_execution']} | "
             f"{len(results)} | {cells[0]} | {cells[1]} | {drop} | {'n/a' if rot is None else f'{rot:.2f}'} |"
         )
     return "\n".join(lines) if len(lines) > 3 else ""
