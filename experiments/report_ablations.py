@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from camvla_suite import tasks as camvla_tasks
-from camvla_suite.stats import format_rate
+from camvla_suite.stats import format_rate, wilson_interval
 
 VARIANTS = ("baseline", "camvla", "camvla_dagger", "camvla_star", "camvla_ddagger")
 DENSITY_VARIANTS = ("baseline", "camvla", "camvla_dagger")
@@ -281,9 +281,14 @@ def noise_page(noise: dict[str, Runs], bc: dict[str, Runs], out: Path) -> str | 
         rows = [[f"{d:g}", format_rate(s, len(r["episodes"]))] for d, s, r in zip(levels, success, sweep, strict=True)]
         views = sweep[0]["summary"]["views"]
 
-        def draw(axes, levels=levels, success=success, refs=refs):
+        def draw(axes, levels=levels, success=success, refs=refs, sweep=sweep):
             ax = axes[0]
-            ax.plot(levels, [100 * s for s in success], "o-", color="C1", label="CamVLA, ground truth + noise")
+            n = [len(r["episodes"]) for r in sweep]
+            ci = [wilson_interval(round(s * k), k) for s, k in zip(success, n, strict=True)]
+            err = [[100 * (s - lo) for s, (lo, _) in zip(success, ci, strict=True)],
+                   [100 * (hi - s) for s, (_, hi) in zip(success, ci, strict=True)]]  # fmt: skip
+            ax.errorbar(levels, [100 * s for s in success], yerr=err, fmt="o-", color="C1", capsize=2,
+                        label="CamVLA, ground truth + noise (95% Wilson)")  # fmt: skip
             styles = {"baseline": ("C0", "--"), "camvla": ("C2", ":")}
             for n, level in refs.items():
                 if level is not None:
