@@ -74,7 +74,7 @@ def load_bc(root: Path) -> dict[str, list[dict]]:
     seeded = {}
     for path in sorted(root.glob("*/*/seed*/eval/results.json"), key=lambda p: int(p.parent.parent.name[4:])):
         seeded.setdefault(path.parent.parent.parent, path)  # the lowest seed per run
-    for path in [*single, *seeded.values()]:
+    for path, is_seed in [*((p, False) for p in single), *((p, True) for p in seeded.values())]:
         res = json.loads(path.read_text())
         run_dir = path.parent.parent
         info_path = run_dir / "run.json"
@@ -82,7 +82,7 @@ def load_bc(root: Path) -> dict[str, list[dict]]:
         res["_run"] = run_identity(info) if info is not None else run_dir.name
         res["_config"] = None if info is None else info["config"]
         group = run_dir.parent.name
-        if run_dir.name.startswith("seed") and run_dir in [p.parent.parent for p in seeded.values()]:
+        if is_seed:
             group = run_dir.parent.parent.name
             res["_run"] = res["_run"].removesuffix(f"/{run_dir.name}")  # a seed's explicit name: <run>/seed<k>
             res["policy"] = {**res["policy"], "label": f"{res['_run']} ({run_dir.name})"}
