@@ -149,11 +149,16 @@ def _predicts_hand_eye(policy) -> bool:
 
 
 def _load(policy):
-    """A policy object: loaded from a CamVLA-lite checkpoint path, or the object as it is."""
+    """A policy object: loaded from a CamVLA-lite checkpoint path, unpickled from bytes (a worker's
+    copy), or the object as it is."""
     if isinstance(policy, (str, os.PathLike)):
         from policies.camvla_lite import CamVLALite
 
         return CamVLALite.load(policy).eval()
+    if isinstance(policy, bytes):
+        import pickle
+
+        return pickle.loads(policy)
     return policy
 
 
@@ -570,15 +575,18 @@ def evaluate(
     workers = cfg.workers or min(os.cpu_count() or 1, len(jobs))
     spec_dict = dataclasses.asdict(spec)
     # one torch thread per env process; in-process, torch's default
+    source = str(path) if path is not None else policy
     if path is None and workers > 1:
+        # Plain pickle bytes, not the Pool's own pickling: that moves torch tensors into shared
+        # memory, which frees their storage under any numpy view of it (the policy's own arrays
+        # read garbage afterwards, in the parent and in the workers).
         try:
-            pickle.dumps(policy)
+            source = pickle.dumps(policy)
         except Exception as exc:  # noqa: BLE001 - any pickling failure means the same to the user
             raise ValueError(
                 f"{info.label}: a policy object is pickled to {workers} worker processes, and this one cannot be "
                 f"({exc!r}); pass EvalConfig(workers=1) to evaluate it in-process"
             ) from exc
-    source = str(path) if path is not None else policy
     init_args = (source, spec_dict, cfg.to_dict(), instruction, 1 if workers > 1 else 0)
     start = time.perf_counter()
     episodes: list[dict[str, Any]] = []

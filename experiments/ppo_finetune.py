@@ -1,17 +1,22 @@
 """PPO fine-tuning of a BC CamVLA-lite policy (Stable-Baselines3), evaluated before and after.
 
 Usage:
-    python experiments/ppo_finetune.py env=Lift init=outputs/bc/Lift_Panda/camvla/train/policy.pt action_frame=camera
-    python experiments/ppo_finetune.py env=Lift init=outputs/bc/Lift_Panda/baseline/train/policy.pt action_frame=base
-    python experiments/ppo_finetune.py env=Lift init=none action_frame=base       # from-scratch PPO
+    # residual PPO on the competent BC policies, camera frame (CamVLA) and base frame (baseline)
+    python experiments/ppo_finetune.py env=Lift action_frame=camera seed=0 \\
+        init=outputs/competence/Lift_Panda/camvla/seed0/train/policy.pt
+    python experiments/ppo_finetune.py env=Lift action_frame=base seed=0 \\
+        init=outputs/competence/Lift_Panda/baseline/seed0/train/policy.pt
+    python experiments/ppo_finetune.py env=Lift init=none action_frame=base       # from-scratch PPO (actor=full)
     python experiments/ppo_finetune.py ... resume=true                             # continue a killed run
-    python experiments/ppo_finetune.py ... debug=ppo_smoke                              # smoke run
+    python experiments/ppo_finetune.py ... debug=ppo_smoke                         # smoke run
 
-Writes ``<out_root>/<task>_<robot>/<name>/``: ``ppo.zip`` (SB3 checkpoint), ``policy.pt`` (the
-fine-tuned weights as a CamVLA-lite checkpoint), ``learning_curve.csv``, ``tb/``,
-``eval_before/`` (the BC policy as trained), ``eval_start/`` (the same weights re-planning every
-step, as PPO's actor acts: its starting point) and ``eval_after/`` (the BC harness on the test
-grid), ``results.md``.
+Writes ``<out_root>/<task>_<robot>/<name>/seed<k>/`` (name: ``<frame>_<actor>``, or
+``<frame>_scratch``): ``ppo.zip`` (SB3 checkpoint), ``train_log.csv``, ``learning_curve.csv``,
+``eval_curve.csv`` (deterministic success on training views and on unseen views, placements
+disjoint from the test placements, vs env steps), ``tb/``; ``eval_before/`` (the BC policy on the
+test grid: copied from the BC run's own evaluation when it used the same test episodes),
+``eval_start_check/`` (the BC policy on the step-0 curve episodes: the fine-tuning's starting point
+must match it), ``eval_after/`` (the fine-tuned policy on the test grid), ``results.md``, ``run.json``.
 """
 
 import os
@@ -22,6 +27,7 @@ import json  # noqa: E402
 import logging  # noqa: E402
 import shutil  # noqa: E402
 import sys  # noqa: E402
+import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import hydra  # noqa: E402
@@ -34,21 +40,44 @@ defaults.register()
 
 log = logging.getLogger(__name__)
 
+#: EvalConfig fields that must agree for the BC run's own test evaluation to stand in for eval_before
+SAME_TEST_EPISODES = ("views", "episodes", "seed", "placements", "hand_eye", "hand_eye_refresh", "horizon", "drift")
+
+
+def reusable_before(init: Path, wanted: dict, train_interval: int) -> dict | None:
+    """The BC run's test results (``<run>/eval/results.json`` beside ``<run>/train/policy.pt``) when
+    they were measured on the same test episodes, else None."""
+    path = init.parent.parent / "eval" / "results.json"
+    if init.parent.name != "train" or not path.is_file():
+        return None
+    results = json.loads(path.read_text())
+    have = results.get("config", {})
+    if have.get("train_interval_deg") != train_interval:
+        return None
+    return results if all(have.get(k) == wanted.get(k) for k in SAME_TEST_EPISODES) else None
+
 
 @hydra.main(config_path="conf", config_name="ppo_finetune", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
     from camvla_suite.data.demos import EnvSpec
     from camvla_suite.logs import setup_logging, write_json
+    from camvla_suite.stats import format_rate
     from camvla_suite.tasks import get_task
     from camvla_suite.views import ViewGrid
     from evaluation import EvalConfig, evaluate, format_table
     from policies import CamVLALite, PolicyConfig
-    from policies.ppo import PPOConfig, finetune
+    from policies.ppo import PPOConfig, finetune, finetuned_policy
 
     setup_logging()
+    started = time.time()
     init = None if str(cfg.init).lower() in ("none", "null", "") else hydra.utils.to_absolute_path(str(cfg.init))
-    name = cfg.name or f"{cfg.action_frame}_{'bc' if init else 'scratch'}"
+    ppo = OmegaConf.to_container(cfg.ppo, resolve=True)
+    if init is None and ppo["actor"] == "residual":
+        log.info("init=none: no BC policy to add a residual to; the whole network is the actor (actor=full)")
+        ppo["actor"] = "full"
+    name = cfg.name or f"{cfg.action_frame}_{ppo['actor'] if init else 'scratch'}"
     run_dir = Path(hydra.utils.to_absolute_path(cfg.out_root)) / f"{cfg.env.task}_{cfg.env.robot}" / name
+    run_dir = run_dir / f"seed{cfg.seed}"
     if run_dir.exists() and not cfg.resume:
         if not cfg.overwrite:
             raise FileExistsError(
@@ -56,17 +85,15 @@ def main(cfg: DictConfig) -> dict:
             )
         shutil.rmtree(run_dir)
     scratch_policy = None
+    instruction = get_task(cfg.env.task).instruction
     if init is None:
         preset = "baseline" if cfg.action_frame == "base" else "camvla_dagger"
         # no auxiliary object loss: PPO has no object-state labels
-        scratch_policy = PolicyConfig.preset(
-            preset, aux_object=0.0, instructions=(get_task(cfg.env.task).instruction,)
-        ).to_dict()
+        scratch_policy = PolicyConfig.preset(preset, aux_object=0.0, instructions=(instruction,)).to_dict()
     hand_eye = cfg.hand_eye if cfg.action_frame == "camera" else "ground_truth"
     if init is None and hand_eye == "predicted":  # no trained head to predict with: the one sensible choice
         log.info("init=none has no trained geometric head: camera-frame actions are composed with the ground truth")
         hand_eye = "ground_truth"
-    ppo = OmegaConf.to_container(cfg.ppo, resolve=True)
     pcfg = PPOConfig(
         task=cfg.env.task,
         robot=cfg.env.robot,
@@ -85,42 +112,100 @@ def main(cfg: DictConfig) -> dict:
     spec = EnvSpec(cfg.env.task, robot=cfg.env.robot, horizon=cfg.env.horizon, base_yaw_deg=cfg.env.base_yaw_deg)
     train_azimuths = [v.azimuth_deg for v in ViewGrid.named(pcfg.views)]
     interval = int(round(train_azimuths[1] - train_azimuths[0])) if len(train_azimuths) > 1 else 15
+    # the policy's own hand-eye (its head) unless fine-tuning composed with the ground truth
+    ground_truth = cfg.action_frame == "camera" and pcfg.hand_eye == "ground_truth"
+    hand_eye_eval = {"hand_eye": "ground_truth" if ground_truth else "policy"}
 
-    def eval_cfg(out: Path, **extra) -> EvalConfig:
+    def test_cfg(out: Path | None) -> EvalConfig:
         options = OmegaConf.to_container(cfg.eval, resolve=True)
         if options["views"] is None:
             options["views"] = f"test_vs_train{interval}"
-        return EvalConfig(**options, train_interval_deg=interval, out_dir=out, **extra)
+        options.update(hand_eye_eval)
+        return EvalConfig(**options, train_interval_deg=interval, out_dir=out)
 
-    camera_predicted = cfg.action_frame == "camera" and pcfg.hand_eye == "predicted"
-    hand_eye = {} if cfg.action_frame == "base" else {"hand_eye": "predicted" if camera_predicted else "ground_truth"}
-    frozen_head = {"hand_eye_policy": init} if camera_predicted else {}  # the head the envs use in fine-tuning
+    # learning-curve episodes: training views and unseen views, on placements disjoint from the test's
+    unseen = [
+        a for a in [v.azimuth_deg for v in ViewGrid.named("test")] if min(abs(a - t) for t in train_azimuths) > 1e-6
+    ]
+    stride = max(1, len(unseen) // int(cfg.curve.unseen_views))
+    curve_views = {"train_views": train_azimuths, "unseen_views": unseen[::stride][: int(cfg.curve.unseen_views)]}
 
-    def evaluated(policy_path, folder: str, label: str, **extra) -> dict:
-        """The BC harness on ``policy_path`` (read back from ``folder`` when a resumed run has it)."""
-        if (run_dir / folder / "results.json").is_file():
-            return json.loads((run_dir / folder / "results.json").read_text())
-        cfg_eval = eval_cfg(run_dir / folder, **hand_eye, **extra)
-        return evaluate(policy_path, spec, cfg_eval, label=f"{name} {label}", train_azimuths=train_azimuths)
+    def curve_eval(policy, out: Path | None) -> list[dict]:
+        rows = []
+        for split, views in curve_views.items():
+            result = evaluate(
+                policy,
+                spec,
+                EvalConfig(
+                    views=views,
+                    seen_azimuths=train_azimuths,
+                    episodes=int(cfg.curve.episodes),
+                    seed=int(cfg.curve.seed),
+                    placements="distinct",
+                    workers=1,
+                    videos=0,
+                    progress=False,
+                    out_dir=None if out is None else out / split,
+                    **hand_eye_eval,
+                ),
+                instruction=instruction,
+                train_azimuths=train_azimuths,
+            )
+            n = result["summary"]["episodes"]
+            k = sum(bool(e["success"]) for e in result["episodes"])
+            rows.append({"split": split, "successes": k, "episodes": n, "success": k / n})
+            log.info("curve %s: %s", split, format_rate(k / n, n))
+        return rows
 
     results = []
     if init is not None:
-        results.append(evaluated(init, "eval_before", "before (BC, chunks of k)"))
-        # PPO's actor re-plans every step: the same BC weights executed that way are its starting point
-        start = CamVLALite.load(init)
-        start.config = start.config.replace(n_action_steps=1)
-        start_path = start.save(run_dir / "start_policy.pt")
-        results.append(evaluated(start_path, "eval_start", "start (BC, k=1)", **frozen_head))
-    out = finetune(pcfg)
-    results.append(evaluated(out["policy"], "eval_after", "after PPO", **frozen_head))
+        before_dir = run_dir / "eval_before"
+        reused = reusable_before(Path(init), test_cfg(None).__dict__, interval)
+        if (before_dir / "results.json").is_file():
+            results.append(json.loads((before_dir / "results.json").read_text()))
+        elif reused is not None:
+            log.info("eval_before: the BC run's own test evaluation (same episodes)")
+            before_dir.mkdir(parents=True, exist_ok=True)
+            write_json(before_dir / "results.json", reused)
+            results.append(reused)
+        else:
+            results.append(
+                evaluate(
+                    init,
+                    spec,
+                    test_cfg(before_dir),
+                    label=f"{name} before (BC)",
+                    instruction=instruction,
+                    train_azimuths=train_azimuths,
+                )
+            )
+        check = run_dir / "eval_start_check" / "rows.json"
+        if not check.is_file() and pcfg.actor == "residual":
+            check.parent.mkdir(parents=True, exist_ok=True)
+            write_json(check, curve_eval(CamVLALite.load(init), None))  # BC itself on the step-0 curve episodes
+    out = finetune(pcfg, evaluate_fn=lambda policy, step: curve_eval(policy, None))
+    after_dir = run_dir / "eval_after"
+    if (after_dir / "results.json").is_file():
+        after = json.loads((after_dir / "results.json").read_text())
+    else:
+        after = evaluate(
+            finetuned_policy(pcfg, f"{name} after PPO"),
+            spec,
+            test_cfg(after_dir),
+            instruction=instruction,
+            train_azimuths=train_azimuths,
+        )
+    results.append(after)
     table = format_table(results)
     (run_dir / "results.md").write_text(table + "\n")
     write_json(
         run_dir / "run.json",
         {
             "config": OmegaConf.to_container(cfg, resolve=True),
+            "ppo_config": pcfg.__dict__,
             **out,
             "summary": {r["policy"]["label"]: r["summary"] for r in results},
+            "seconds": time.time() - started,
         },
     )
     print(f"\n{table}\n\nrun folder: {run_dir}")

@@ -363,6 +363,7 @@ class CamVLALite(nn.Module):
         self._queue: collections.deque[np.ndarray] = collections.deque()
         self._last_pass: dict[str, Any] | None = None
         self._episode_pass: dict[str, Any] | None = None  # hand_eye_refresh="episode": the first pass
+        self._chunk_features: np.ndarray | None = None  # the fused features of the queued chunk
 
     # ------------------------------------------------------------------------------------------
     # Normalisation
@@ -589,11 +590,15 @@ class CamVLALite(nn.Module):
             batch: ``image`` (B, 3, H, W) uint8, ``proprio`` (B, P), ``instruction``.
 
         Returns:
-            ``action`` (B, H, 7) in ``config.action_frame`` (de-normalised), and with a geometric
+            ``action`` (B, H, 7) in ``config.action_frame`` (de-normalised), ``features`` (B, D) the
+            trunk's fused features the chunk was decoded from, and with a geometric
             head ``omega`` (B, 3), ``R_base_cam`` (B, 3, 3) float64, ``tau`` (B, 3) unless rotation-only.
         """
         out = self._network(batch, augment=False)
-        result = {"action": self.action_head.sample(out["fused"]) * self.action_std + self.action_mean}
+        result = {
+            "action": self.action_head.sample(out["fused"]) * self.action_std + self.action_mean,
+            "features": out["fused"],
+        }
         if out["omega"] is not None:
             # float64 Rodrigues: orthonormal to ~1e-16, whatever the network's precision.
             result["R_base_cam"] = self._absolute_rotation(out["omega"].double())
@@ -610,6 +615,7 @@ class CamVLALite(nn.Module):
         self._queue.clear()
         self._last_pass = None
         self._episode_pass = None
+        self._chunk_features = None
         if instruction is not None:
             if not isinstance(instruction, str) or not instruction:
                 raise ValueError(f"instruction must be a non-empty string, got {instruction!r}")
@@ -666,6 +672,7 @@ class CamVLALite(nn.Module):
             "instruction": self.instruction,
             "queued": False,
             "action": out["action"][0].cpu().numpy().astype(np.float32),
+            "features": out["features"][0].cpu().numpy().astype(np.float32),
             "R_base_cam": out["R_base_cam"][0].cpu().numpy() if "R_base_cam" in out else None,
             "tau": out["tau"][0].double().cpu().numpy() if "tau" in out else None,
         }
@@ -687,8 +694,23 @@ class CamVLALite(nn.Module):
         if not self._queue:
             last = self._pass_for(obs, new_chunk=True)
             last["queued"] = True
+            self._chunk_features = last["features"]  # kept: a hand-eye pass may replace _last_pass
             self._queue.extend(last["action"][: self.config.n_action_steps])
         return self._queue.popleft().copy()
+
+    def chunk_context(self) -> tuple[np.ndarray, int]:
+        """Where :meth:`select_action` is in the current chunk: the fused features (D,) of the pass
+        that produced the chunk and the index (0 .. n_action_steps-1) of the action it last returned.
+
+        A residual policy (:mod:`policies.residual`) reads these instead of running the network
+        again every step.
+
+        Raises:
+            RuntimeError: no action was selected since :meth:`reset`.
+        """
+        if self._chunk_features is None:
+            raise RuntimeError("chunk_context() needs a select_action() call first (since reset())")
+        return self._chunk_features.copy(), self.config.n_action_steps - len(self._queue) - 1
 
     def predict_hand_eye(self, obs: Mapping[str, Any]) -> np.ndarray:
         """Predicted ``R_base_cam`` (3, 3) float64 for :class:`wrappers.PredictedHandEye`.

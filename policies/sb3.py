@@ -132,11 +132,22 @@ class CamVLAActorCritic(MultiInputActorCriticPolicy):
         fx = self.features_extractor
         self.action_net = FirstActionMean(fx.source_action_head[0], fx.action_mean, fx.action_std)
         # the optimizer built by super() holds the replaced Linear's parameters, not the head's
-        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+        self.optimizer = self.optimizer_class(self.parameter_groups(lr_schedule(1)), **self.optimizer_kwargs)
 
     def actor_parameters(self) -> list[nn.Parameter]:
         """What PPO's policy loss moves: the shared features, the actor mean and ``log_std``."""
         return [*self.features_extractor.parameters(), *self.action_net.parameters(), self.log_std]
+
+    def critic_parameters(self) -> list[nn.Parameter]:
+        """The value MLP and head (the critic also reads the shared features, which it does not own)."""
+        return [*self.mlp_extractor.value_net.parameters(), *self.value_net.parameters()]
+
+    def parameter_groups(self, lr: float) -> list[dict[str, Any]]:
+        """Optimizer groups ``actor`` (including the shared features) and ``critic``."""
+        return [
+            {"params": self.actor_parameters(), "lr": lr, "name": "actor"},
+            {"params": self.critic_parameters(), "lr": lr, "name": "critic"},
+        ]
 
 
 def policy_kwargs(

@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from policies import CamVLALite, PolicyConfig
-from policies.ppo import PPOConfig, finetune
+from policies.ppo import PPOConfig, finetune, finetuned_policy
+from policies.residual import ResidualPolicy
 from tests.fakes import tiny_policy_options
 
 INSTRUCTION = "lift the red cube"
@@ -49,8 +50,9 @@ def _config(tmp_path, init, frame, **kw):
         n_steps=32,
         batch_size=32,
         n_epochs=1,
-        value_warmup_steps=0,
+        critic_warmup_max_steps=0,
         checkpoint_every=32,
+        eval_every=32,
         progress_bar=False,
         out_dir=str(tmp_path / frame),
         device="cpu",
@@ -65,7 +67,7 @@ def test_bc_initialised_actor_mean_is_the_bc_policys_first_action(bc_policies):
     from policies.ppo import make_env_fn
     from policies.sb3 import CamVLAActorCritic, policy_kwargs
 
-    cfg = PPOConfig(init=bc_policies["camvla"], image_size=32, n_envs=1, device="cpu")
+    cfg = PPOConfig(init=bc_policies["camvla"], actor="full", image_size=32, n_envs=1, device="cpu")
     venv = VecTransposeImage(DummyVecEnv([make_env_fn(cfg, 0, INSTRUCTION)]))
     try:
         model = PPO(
@@ -93,26 +95,46 @@ def test_bc_initialised_actor_mean_is_the_bc_policys_first_action(bc_policies):
 
 
 @pytest.mark.parametrize("frame", ["camera", "base"])
-def test_ppo_smoke_run_both_frames_resumes(bc_policies, tmp_path, frame):
+def test_residual_ppo_smoke_run_both_frames_resumes(bc_policies, tmp_path, frame):
+    """A residual run per frame; killed (here: stopped) at 32 env steps and resumed to 64, the same
+    run goes on: the step counter, the logs and the evaluation curve continue without repeats."""
     init = bc_policies["camvla" if frame == "camera" else "baseline"]
-    out = finetune(_config(tmp_path, init, frame))
-    assert out["timesteps"] == 32
-    rows = list(csv.DictReader(open(tmp_path / frame / "learning_curve.csv")))
-    assert rows == [] or int(rows[-1]["timesteps"]) == 32
-    exported = CamVLALite.load(out["policy"])
-    assert exported.config.n_action_steps == 1 and exported.config.action_frame == frame
+    calls = []
+
+    def evaluate_fn(policy, step):
+        calls.append(step)
+        assert policy.action_frame == frame
+        return [{"split": "train_views", "successes": 0, "episodes": 1, "success": 0.0}]
+
+    out = finetune(_config(tmp_path, init, frame), evaluate_fn)
+    assert out["timesteps"] == 32 and calls == [0, 32]
     with pytest.raises(FileExistsError, match="resume=true"):
         finetune(_config(tmp_path, init, frame))
-    again = finetune(_config(tmp_path, init, frame, total_timesteps=64, resume=True))
-    assert again["timesteps"] == 64
+    again = finetune(_config(tmp_path, init, frame, total_timesteps=64, resume=True), evaluate_fn)
+    assert again["timesteps"] == 64 and calls == [0, 32, 64]
+    run = tmp_path / frame
+    assert [int(r["timesteps"]) for r in csv.DictReader(open(run / "train_log.csv"))] == [32, 64]
+    assert [int(r["timesteps"]) for r in csv.DictReader(open(run / "eval_curve.csv"))] == [0, 32, 64]
+    assert (run / "vecnormalize.pkl").is_file()
+    policy = finetuned_policy(_config(tmp_path, init, frame))
+    assert isinstance(policy, ResidualPolicy) and policy.action_frame == frame
 
 
-def test_value_warmup_moves_only_the_value_head(bc_policies, tmp_path):
-    from stable_baselines3 import PPO
+def test_full_actor_smoke_run_exports_a_bc_checkpoint(bc_policies, tmp_path):
+    out = finetune(_config(tmp_path, bc_policies["camvla"], "camera", actor="full"))
+    exported = CamVLALite.load(out["policy"])
+    assert exported.config.n_action_steps == 1 and exported.config.action_frame == "camera"
 
-    cfg = _config(tmp_path, bc_policies["camvla"], "camera", value_warmup_steps=10_000, learning_rate=1e-3)
+
+def test_critic_warmup_of_the_full_actor_leaves_the_shared_encoder_bit_identical(bc_policies, tmp_path):
+    from policies.ppo import FineTunePPO
+
+    cfg = _config(
+        tmp_path, bc_policies["camvla"], "camera", actor="full", critic_warmup_ev=0.99, critic_warmup_max_steps=10**6
+    )
     out = finetune(cfg)
-    model = PPO.load(out["checkpoint"], device="cpu")
+    model = FineTunePPO.load(out["checkpoint"], device="cpu")
+    assert not model.warmup_done
     bc = CamVLALite.load(cfg.init)
     fx = model.policy.features_extractor
     for name, p in bc.encoder.state_dict().items():
@@ -120,24 +142,39 @@ def test_value_warmup_moves_only_the_value_head(bc_policies, tmp_path):
     for name, p in bc.action_head.state_dict().items():
         torch.testing.assert_close(model.policy.action_net.head.state_dict()[name], p, rtol=0, atol=0)
     assert float(model.policy.log_std.detach().mean()) == pytest.approx(cfg.log_std_init)
-    # the value head did learn: rebuild its initial weights (same seed, same construction order)
-    from stable_baselines3.common.utils import set_random_seed
 
-    set_random_seed(cfg.seed)
-    initial = type(model.policy)(model.observation_space, model.action_space, lambda _: 1e-3, **model.policy_kwargs)
 
-    def value_params(policy):
-        return [*policy.mlp_extractor.value_net.parameters(), *policy.value_net.parameters()]
+def test_a_residual_policy_evaluates_the_same_in_worker_processes(bc_policies, tmp_path):
+    """Policy objects go to eval workers as plain pickle bytes: tensors sent through the Pool's own
+    pickling land in shared memory, which freed the storage under the policy's numpy arrays."""
+    from camvla_suite.data.demos import EnvSpec
+    from evaluation import EvalConfig, evaluate
 
-    moved = [
-        float((a - b).detach().abs().max())
-        for a, b in zip(value_params(initial), value_params(model.policy), strict=True)
-    ]
-    assert max(moved) > 1e-4
+    out = finetune(_config(tmp_path, bc_policies["camvla"], "camera"))
+    policy = finetuned_policy(_config(tmp_path, bc_policies["camvla"], "camera"))
+    rng = np.random.default_rng(0)
+    obs = {"image": rng.integers(0, 256, (32, 32, 3), dtype=np.uint8), "proprio": rng.normal(0, 0.1, 8)}
+
+    def first_action():
+        policy.reset(INSTRUCTION)
+        return policy.select_action(obs)
+
+    before = first_action()
+    runs = []
+    for workers in (1, 2):
+        cfg = EvalConfig(views=[0.0, 20.0], episodes=1, workers=workers, videos=0, progress=False)
+        result = evaluate(policy, EnvSpec("Lift", horizon=12), cfg, instruction=INSTRUCTION, train_azimuths=[0.0])
+        runs.append(sorted((e["view_index"], e["length"], e["rot_err_deg"]) for e in result["episodes"]))
+    assert out["timesteps"] == 32 and runs[0] == runs[1]
+    np.testing.assert_array_equal(first_action(), before)  # the caller's copy is intact too
 
 
 def test_action_frame_must_match_the_bc_policy(bc_policies, tmp_path):
     with pytest.raises(ValueError, match="predicts 'camera'-frame actions"):
         finetune(_config(tmp_path, bc_policies["camvla"], "base"))
     with pytest.raises(ValueError, match="hand_eye=ground_truth"):
-        PPOConfig(init=None, policy=PolicyConfig.camvla(**TINY).to_dict(), action_frame="camera")
+        PPOConfig(init=None, policy=PolicyConfig.camvla(**TINY).to_dict(), action_frame="camera", actor="full")
+    with pytest.raises(ValueError, match="residual_scale must be > 0"):
+        _config(tmp_path, bc_policies["camvla"], "camera", residual_scale=0.0)
+    with pytest.raises(ValueError, match="give init, or use actor='full'"):
+        PPOConfig(init=None, policy=PolicyConfig.camvla(**TINY).to_dict(), action_frame="base")

@@ -1,5 +1,5 @@
-# python experiments/ppo_finetune.py env=Lift init=outputs/bc/Lift_Panda/camvla/train/policy.pt action_frame=camera
-# python experiments/ppo_finetune.py env=Lift init=outputs/bc/Lift_Panda/baseline/train/policy.pt action_frame=base
+# python experiments/ppo_finetune.py env=Lift init=outputs/competence/Lift_Panda/camvla/seed0/train/policy.pt action_frame=camera
+# python experiments/ppo_finetune.py env=Lift init=outputs/competence/Lift_Panda/baseline/seed0/train/policy.pt action_frame=base
 # python experiments/ppo_finetune.py env=Lift init=none action_frame=base           (from-scratch PPO)
 # python experiments/ppo_finetune.py ... +ppo_profile=large                          (500k steps, 16 workers)
 defaults:
@@ -21,10 +21,14 @@ overwrite: false        # delete an existing run folder of the same name first
 
 # ppo.* and eval.* default to policies.ppo.PPOConfig and evaluation.EvalConfig (experiments/defaults.py);
 # only what fine-tuning needs differently is set here
-eval:                   # before and after, with the BC harness
+eval:                   # before and after, with the BC harness: the BC runs' own test episodes
   views: null           # null = the 5-deg test grid vs the training interval
-  episodes: 5
+  episodes: 20
   videos: 2
+curve:                  # deterministic rollouts every ppo.eval_every env steps
+  episodes: 2           # per view, each on its own placement (seed + i * episodes + j)
+  unseen_views: 12      # test-grid views between the training views, evenly sub-sampled
+  seed: 3000000         # disjoint from the demos', the test's (eval.seed) and the BC selection's
 
 hydra:
   run:
