@@ -3,7 +3,7 @@
 The BC policy keeps acting as it was trained: it runs its network once per chunk and executes the
 chunk's ``n_action_steps`` actions. PPO learns a small per-step correction on top::
 
-    a = clip(a_bc + scale * r),      r ~ N(mu(o), sigma),   mu's last layer initialised at zero
+    a = a_bc + scale * clip(r, -1, 1),      r ~ N(mu(o), sigma),   mu's last layer initialised at zero
 
 so before any update the deterministic actor *is* the BC policy, executed with its chunks (the
 form it is good at), and the exploration noise is ``scale * sigma`` in action units.
@@ -141,7 +141,6 @@ class ResidualEnv(gym.Wrapper):
             spaces[CRITIC_KEY] = gym.spaces.Box(-np.inf, np.inf, inner["object"].shape, np.float32)
         self.observation_space = gym.spaces.Dict(spaces)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
-        self._low, self._high = env.action_space.low, env.action_space.high
         self._bc_action: np.ndarray | None = None
 
     def _observe(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -157,8 +156,10 @@ class ResidualEnv(gym.Wrapper):
         return self._observe(obs), info
 
     def step(self, residual):
+        # not clipped to the action space: the BC action goes to the env as BC executes it (the
+        # camera-frame wrapper rotates, then the controller clips; clipping before would differ)
         residual = np.clip(np.asarray(residual, np.float32), -1.0, 1.0)
-        action = np.clip(self._bc_action + self.scale * residual, self._low, self._high).astype(np.float32)
+        action = (self._bc_action + self.scale * residual).astype(np.float32)
         obs, reward, terminated, truncated, info = self.env.step(action)
         info["bc_action"] = self._bc_action
         return self._observe(obs), reward, terminated, truncated, info
@@ -259,8 +260,8 @@ def residual_policy_kwargs(log_std_init: float, actor_hidden=(256, 256), critic_
 class ResidualPolicy:
     """A BC policy plus a trained residual, as one policy for :func:`evaluation.evaluate`.
 
-    Acts deterministically (the residual's mean), clipped like :class:`ResidualEnv`. With an untrained
-    residual it returns exactly the BC policy's actions.
+    Acts deterministically (the residual's mean), composed like :class:`ResidualEnv`. With an
+    untrained residual it returns exactly the BC policy's actions.
 
     Args:
         bc: the BC policy (a copy is kept).
@@ -292,4 +293,4 @@ class ResidualPolicy:
         action, vector = self.inputs.step(obs)
         with torch.no_grad():
             residual = self.actor.residual_mean(torch.from_numpy(vector)[None])[0].numpy()
-        return np.clip(action + self.scale * np.clip(residual, -1.0, 1.0), -1.0, 1.0).astype(np.float32)
+        return (action + self.scale * np.clip(residual, -1.0, 1.0)).astype(np.float32)

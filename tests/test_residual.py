@@ -58,7 +58,9 @@ def bc():
     rng = np.random.default_rng(1)
     policy.set_normalization(
         {
-            "action": {"mean": rng.normal(0, 0.1, 7), "std": rng.uniform(0.2, 1.0, 7)},
+            # wide enough that some BC actions leave [-1, 1]: they must reach the env unclipped, as
+            # BC executes them (a camera-frame wrapper rotates before the controller clips)
+            "action": {"mean": [1.2, -1.2, 0, 0, 0, 0, 0] + rng.normal(0, 0.1, 7), "std": rng.uniform(0.2, 1.0, 7)},
             "proprio": {"mean": rng.normal(0, 0.1, 8), "std": rng.uniform(0.1, 1.0, 8)},
             "object": {"mean": np.zeros(10), "std": np.ones(10)},
         }
@@ -84,6 +86,7 @@ def test_untrained_residual_executes_exactly_the_bc_chunks(bc):
         obs, *_ = env.step(action)
         ref_obs, *_ = reference.step(solo.select_action(ref_obs))
     np.testing.assert_allclose(np.array(env.env.actions), np.array(reference.actions), atol=1e-5)
+    assert np.abs(np.array(reference.actions)).max() > 1.0  # the unclipped case is covered
     # ... and so does the evaluation's policy object
     policy, reference = ResidualPolicy(bc, actor, 0.1, 20, "start"), ObjectEnv()
     ref_obs, _ = reference.reset(seed=3)
@@ -109,7 +112,7 @@ def test_residual_observation_and_scaled_clipped_action(bc):
     bc_action = env._bc_action.copy()
     residual = np.array([1, -1, 0.5, 0, 0, 0, 5.0], np.float32)  # 5 is clipped to 1 before scaling
     obs, *_ = env.step(residual)
-    expected = np.clip(bc_action + 0.1 * np.clip(residual, -1, 1), -1, 1)
+    expected = bc_action + 0.1 * np.clip(residual, -1, 1)
     np.testing.assert_allclose(inner.actions[-1], expected, atol=1e-7)
     assert obs["policy"][-c.n_action_steps - 1 : -1].tolist() == [0.0, 1.0]
     assert obs["policy"][-1] == pytest.approx(1 / 20)
