@@ -105,6 +105,7 @@ class RobosuiteAdapter(gym.Env):
         self.rig = CameraRig(rs_env)
         self._step_count = 0
         self._last_images: dict[str, np.ndarray] = {}
+        self._reuse_images = False  # see reuse_images_next_step
 
         n_grip = len(self._gripper_qpos())
         #: Named slices of ``obs["proprio"]``.
@@ -129,6 +130,7 @@ class RobosuiteAdapter(gym.Env):
         self.rs_env.reset()
         self.rig.apply()  # a hard reset rebuilt the model and lost the moves
         self._step_count = 0
+        self._reuse_images = False
         return self._observe(), self._info(success=bool(self.rs_env._check_success()))
 
     def step(self, action):
@@ -143,6 +145,15 @@ class RobosuiteAdapter(gym.Env):
         terminated = self.terminate_on_success and success
         truncated = self._step_count >= self.rs_env.horizon
         return self._observe(), float(reward), terminated, truncated, self._info(success)
+
+    def reuse_images_next_step(self) -> None:
+        """Let the next :meth:`step` return the current frames instead of rendering new ones.
+
+        For a caller that reads images only now and then (a policy executing action chunks looks at
+        a frame once per chunk): rendering is most of a step's cost. One step only; resets always
+        render. The proprio, object state, reward and info are computed as usual.
+        """
+        self._reuse_images = bool(self._last_images)
 
     def render(self) -> np.ndarray:
         """RGB frame (H, W, 3) uint8, top-down, of the observing camera at ``render_size``."""
@@ -238,11 +249,11 @@ class RobosuiteAdapter(gym.Env):
         # pre-integration state; forward once so images and proprio describe the saved state.
         self.sim.forward()
         obs = {}
-        self._last_images = {}
+        reuse, self._reuse_images = self._reuse_images, False
+        if not reuse:
+            self._last_images = {name: self.render_camera(name) for name in self.cameras}
         for i, name in enumerate(self.cameras):
-            image = self.render_camera(name)
-            self._last_images[name] = image
-            obs[IMAGE_KEY if i == 0 else f"{IMAGE_KEY}_{name}"] = image
+            obs[IMAGE_KEY if i == 0 else f"{IMAGE_KEY}_{name}"] = self._last_images[name]
         obs[PROPRIO_KEY] = self._proprio()
         if self.object_obs:
             obs[OBJECT_KEY] = self._object_state().astype(np.float32)

@@ -5,16 +5,14 @@ Usage:
     python experiments/report.py --bc outputs/bc --ablations outputs/ablations --ppo outputs/ppo --out reports
 
 Reads every ``<bc>/<task>_<robot>/<run>/eval/results.json``, the evaluation-only ablations under
-``<ablations>/{noise,drift,off_orbit}/<task>_<robot>/<run>/`` and every
-``<ppo>/<task>_<robot>/<run>/eval_{before,start,after}/results.json`` + ``learning_curve.csv``, and
-writes ``<out>/README.md`` (one page linking every table and plot) with:
+``<ablations>/{noise,drift,off_orbit}/<task>_<robot>/<run>/`` and the PPO runs under
+``<ppo>/<task>_<robot>/<run>/seed<k>/`` (:mod:`report_ppo`), and writes ``<out>/README.md`` (one page linking every table and plot) with:
 
 - per task, the BC table (success seen / unseen, relative drop, hand-eye errors) and a plot of
   success vs azimuth with every variant on it;
 - per task, the paper's Table 5: relative drop per training interval, for each variant;
 - per task, the hand-eye rotation / translation error vs azimuth of the variants with a head;
-- PPO: success before and after fine-tuning per action frame, and the learning curves (success
-  and return vs env steps) of every run on one figure;
+- a link to ``ppo.md`` (:mod:`report_ppo`: before / start / after over seeds, curves, diagnostics);
 
 and one page per ablation of ``experiments/conf/ablation/`` (a markdown table and a PNG each):
 ``variants.md`` (Table 6), ``density.md`` (Table 4, with Table 5 per interval), ``multitask.md``
@@ -25,7 +23,6 @@ are missing says which, and the command that completes them.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 from collections import defaultdict
@@ -38,6 +35,7 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 import report_ablations as ablations  # noqa: E402
 import report_competence  # noqa: E402
+import report_ppo  # noqa: E402
 
 from camvla_suite.stats import format_rate  # noqa: E402
 from evaluation import format_table, plot_success_vs_azimuth  # noqa: E402
@@ -92,21 +90,6 @@ def load_bc(root: Path) -> dict[str, list[dict]]:
     return dict(runs)
 
 
-def load_ppo(root: Path) -> dict[str, list[dict]]:
-    runs = defaultdict(list)
-    for run in sorted(p for p in root.glob("*/*") if (p / "eval_after" / "results.json").is_file()):
-        entry = {"name": run.name}
-        for stage in ("before", "start", "after"):
-            path = run / f"eval_{stage}" / "results.json"
-            entry[stage] = json.loads(path.read_text()) if path.is_file() else None
-            path = run / "eval10" / stage / "results.json"  # more placements (README's PPO command)
-            entry.setdefault("eval10", {})[stage] = json.loads(path.read_text()) if path.is_file() else None
-        curve = run / "learning_curve.csv"
-        entry["curve"] = list(csv.DictReader(open(curve))) if curve.is_file() else []
-        runs[run.parent.name].append(entry)
-    return dict(runs)
-
-
 def drop_table(results: list[dict]) -> str:
     """Paper Table 5, one row per run: the relative drop inside each training interval
     ``(max(S_a1, S_a2) - S_unseen) / max(S_a1, S_a2)`` and their mean."""
@@ -154,68 +137,6 @@ def plot_hand_eye(results: list[dict], path: Path) -> Path | None:
         ("rotation error (deg)", "translation error (cm)"),
         draw,
     )
-
-
-def plot_curves(entries: list[dict], path: Path) -> Path | None:
-    entries = [e for e in entries if e["curve"]]
-    if not entries:
-        return None
-
-    def draw(axes):
-        for i, e in enumerate(entries):
-            steps = [int(r["timesteps"]) for r in e["curve"]]
-            success = [float(r["success_rate"]) * 100 if r["success_rate"] else float("nan") for r in e["curve"]]
-            axes[0].plot(steps, success, "-", color=f"C{i}", label=e["name"])
-            axes[1].plot(steps, [float(r["ep_return_mean"]) for r in e["curve"]], "-", color=f"C{i}", label=e["name"])
-
-    return _two_panels(
-        path,
-        "PPO fine-tuning: camera-frame vs base-frame actions",
-        "env steps",
-        ("training success (%), last 100 episodes", "episode return (shaped), last 100 episodes"),
-        draw,
-    )
-
-
-def ppo_table(entries: list[dict]) -> str:
-    """Success seen / unseen of the BC policy as trained (chunks of k), of PPO's starting point (the
-    same weights re-planning every step) and after fine-tuning."""
-    lines = [
-        "| run | action frame | before: BC, k-step chunks | start: BC, every step | after PPO | env steps |",
-        "|---|---|---|---|---|---|",
-    ]
-
-    def cell(res):
-        return (
-            "n/a"
-            if res is None
-            else f"{format_rate(res['summary']['success_seen'])} / {format_rate(res['summary']['success_unseen'])}"
-        )
-
-    for e in entries:
-        steps = e["curve"][-1]["timesteps"] if e["curve"] else "n/a"
-        frame = e["after"]["policy"]["action_frame"]
-        lines.append(
-            f"| {e['name']} | {frame} | {cell(e['before'])} | {cell(e['start'])} | {cell(e['after'])} | {steps} |"
-        )
-    lines += ["", "Each cell: success on seen / unseen views."]
-    more = [e for e in entries if all(e["eval10"].values())]
-    if more:
-        views, episodes = (
-            more[0]["eval10"]["after"]["summary"]["views"],
-            more[0]["eval10"]["after"]["summary"]["episodes"],
-        )
-        lines += [
-            "",
-            f"On more object placements ({views} views x {episodes // views} episodes, all pooled; `eval10/`):",
-            "",
-            "| run | before: BC, k-step chunks | start: BC, every step | after PPO |",
-            "|---|---|---|---|",
-        ]
-        for e in more:
-            cells = [f"{100 * ablations.mean_success(e['eval10'][k]):.1f}%" for k in ("before", "start", "after")]
-            lines.append(f"| {e['name']} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
 
 
 def _by_run(groups: dict[str, list[dict]]) -> dict[str, dict[str, dict]]:
@@ -300,11 +221,10 @@ def write_report(
         he = plot_hand_eye(main_runs, out / f"bc_{group}_hand_eye_error.png")
         if he is not None:
             page += [f"### Hand-eye error vs azimuth ({group})", "", f"![hand-eye error]({he.name})", ""]
-    for group, entries in load_ppo(ppo_root).items():
-        page += [f"## PPO fine-tuning: {group}", "", ppo_table(entries), ""]
-        curves = plot_curves(entries, out / f"ppo_{group}_learning_curves.png")
-        if curves is not None:
-            page += [f"![learning curves]({curves.name})", ""]
+    ppo = report_ppo.page(ppo_root, out)
+    if ppo is not None:
+        (out / "ppo.md").write_text(ppo + "\n")
+        page += ["## PPO fine-tuning", "", "- [Residual PPO on the BC policies, camera vs base frame](ppo.md)", ""]
     index = out / "README.md"
     index.write_text("\n".join(page))
     return index

@@ -82,6 +82,11 @@ class ResidualInputs:
         self.bc.reset(instruction)
         self.t = 0
 
+    def needs_image_next(self) -> bool:
+        """Whether the next :meth:`step` runs the BC network (its chunk is used up)."""
+        _, position = self.bc.chunk_context()
+        return position == self.k - 1
+
     def step(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """The BC action (7,) for ``obs`` and the residual observation (``dim``,), float32."""
         action = self.bc.select_action(obs)
@@ -142,6 +147,9 @@ class ResidualEnv(gym.Wrapper):
         self.observation_space = gym.spaces.Dict(spaces)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
         self._bc_action: np.ndarray | None = None
+        # Rendering is a large part of a step; BC reads a frame once per chunk (its hand-eye too,
+        # unless it refreshes every step), so the frames in between need not be drawn.
+        self._skip_render = bc.config.hand_eye_refresh != "step" and hasattr(env.unwrapped, "reuse_images_next_step")
 
     def _observe(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         self._bc_action, vector = self.inputs.step(obs)
@@ -160,6 +168,8 @@ class ResidualEnv(gym.Wrapper):
         # camera-frame wrapper rotates, then the controller clips; clipping before would differ)
         residual = np.clip(np.asarray(residual, np.float32), -1.0, 1.0)
         action = (self._bc_action + self.scale * residual).astype(np.float32)
+        if self._skip_render and not self.inputs.needs_image_next():
+            self.env.unwrapped.reuse_images_next_step()  # the next observation's image goes unread
         obs, reward, terminated, truncated, info = self.env.step(action)
         info["bc_action"] = self._bc_action
         return self._observe(obs), reward, terminated, truncated, info

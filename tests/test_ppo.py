@@ -178,3 +178,41 @@ def test_action_frame_must_match_the_bc_policy(bc_policies, tmp_path):
         _config(tmp_path, bc_policies["camvla"], "camera", residual_scale=0.0)
     with pytest.raises(ValueError, match="give init, or use actor='full'"):
         PPOConfig(init=None, policy=PolicyConfig.camvla(**TINY).to_dict(), action_frame="base")
+
+
+def test_residual_env_renders_once_per_chunk_and_acts_the_same(bc_policies):
+    """Frames BC does not read (inside a chunk) are not drawn; the trajectory is unchanged."""
+    from camvla_suite.envs import make_env
+    from camvla_suite.views import ViewGrid
+    from policies.residual import ResidualEnv
+    from wrappers.stack import camera_stack
+
+    bc = CamVLALite.load(bc_policies["camvla"])
+    bc.reset(INSTRUCTION)
+    env = make_env("Lift", image_size=32, object_obs=True)
+    env = camera_stack(env, ViewGrid.named("train15"), action_frame="camera", hand_eye=bc.predict_hand_eye)
+    env = ResidualEnv(env, bc, INSTRUCTION, scale=0.1, horizon=150)
+    adapter, count = env.unwrapped, [0]
+    render = adapter.render_camera
+
+    def counting(*args, **kwargs):
+        count[0] += 1
+        return render(*args, **kwargs)
+
+    adapter.render_camera = counting
+    trajectories, renders = [], []
+    try:
+        for skip in (True, False):
+            env._skip_render, count[0] = skip, 0
+            obs, _ = env.reset(seed=5)
+            rows = [obs["policy"].copy()]
+            for _ in range(12):
+                obs, *_ = env.step(np.full(7, 0.3, np.float32))
+                rows.append(obs["policy"].copy())
+            trajectories.append(np.array(rows))
+            renders.append(count[0])
+    finally:
+        env.close()
+    np.testing.assert_array_equal(trajectories[0], trajectories[1])
+    k = TINY["n_action_steps"]
+    assert renders[1] == 13 and renders[0] == 1 + 12 // k  # reset + one frame per chunk

@@ -47,6 +47,48 @@ def write(path: Path, obj) -> None:
     path.write_text(json.dumps(obj))
 
 
+def fake_ppo_runs(root: Path) -> None:
+    """Two seeds of a camera-frame run (before 50%, after 75%) and one of a base-frame run."""
+    for name, seeds, head in (("camera_residual", (0, 1), True), ("base_residual", (0,), False)):
+        for seed in seeds:
+            run = root / "Lift_Panda" / name / f"seed{seed}"
+            after = 0.75 if seed == 0 else 1.0
+            write(run / "eval_before" / "results.json", fake_results("before", lambda a: 0.5, with_head=head))
+            write(run / "eval_after" / "results.json", fake_results("after", lambda a, s=after: s, with_head=head))
+            write(
+                run / "eval_start_check" / "rows.json",
+                [{"split": split, "successes": 5, "episodes": 10, "success": 0.5} for split in SPLITS],
+            )
+            curve = ["timesteps,split,successes,episodes,success"]
+            curve += [f"{t},{split},{k},10,{k / 10}" for t, k in ((0, 5), (512, 7), (1024, 8)) for split in SPLITS]
+            (run / "eval_curve.csv").write_text("\n".join(curve) + "\n")
+            (run / "train_log.csv").write_text(
+                "timesteps,phase,ev_rollout,explained_variance,value_loss,policy_gradient_loss,approx_kl,"
+                "clip_fraction,entropy_loss,std\n512,warmup,0.1,0.1,1.0,,,,,\n1024,ppo,0.7,0.7,0.5,0.0,0.01,0.1,-3,0.3\n"
+            )
+            write(run / "run.json", {"seconds": 600.0, "timesteps": 1024, "ppo_config": {}})
+
+
+SPLITS = ("train_views", "unseen_views")
+
+
+def test_ppo_page_from_fake_runs(tmp_path):
+    import report_ppo
+
+    fake_ppo_runs(tmp_path / "ppo")
+    page = report_ppo.page(tmp_path / "ppo", tmp_path)
+    # 2 seeds: before 50/50 seen and unseen; after 75 and 100 (mean 87.5 +- 17.7); start = BC (5 of 10 each)
+    row = next(line for line in page.splitlines() if line.startswith("| camera_residual |"))
+    assert "| 2 | 50.0% +- 0.0 [50.0, 50.0] / 50.0% +- 0.0 [50.0, 50.0] |" in row
+    assert "50.0% [29.9, 70.1] (BC: 10/20)" in row
+    assert "87.5% +- 17.7" in row and "50.0% -> 12.5% (0.25x)" in row and "| 1,024 | 10 min |" in row
+    base = next(line for line in page.splitlines() if line.startswith("| base_residual |"))
+    assert "| 1 | 50.0% [" in base  # one seed: a Wilson interval over its episodes
+    assert "- camera_residual: seen McNemar" in page and "t over seeds +37.5 points" in page
+    for png in ("ppo_Lift_Panda_success.png", "ppo_Lift_Panda_diagnostics.png"):
+        assert (tmp_path / png).stat().st_size > 5000
+
+
 def test_report_from_fake_runs(tmp_path):
     bc, ppo = tmp_path / "bc", tmp_path / "ppo"
     write(
@@ -56,14 +98,7 @@ def test_report_from_fake_runs(tmp_path):
     write(
         bc / "Lift_Panda" / "camvla" / "eval" / "results.json", fake_results("camvla", lambda a: 0.75, with_head=True)
     )
-    run = ppo / "Lift_Panda" / "camera_bc"
-    write(run / "eval_before" / "results.json", fake_results("camera before", lambda a: 0.5, with_head=True))
-    write(run / "eval_after" / "results.json", fake_results("camera after", lambda a: 0.75, with_head=True))
-    for stage, success in (("before", 0.5), ("start", 0.25), ("after", 0.75)):
-        write(run / "eval10" / stage / "results.json", fake_results(stage, lambda a, s=success: s, with_head=True))
-    (run / "learning_curve.csv").write_text(
-        "timesteps,ep_return_mean,ep_length_mean,success_rate,episodes\n512,10.0,80,0.5,6\n1024,12.0,70,0.75,12\n"
-    )
+    fake_ppo_runs(ppo)
     index = report.write_report(bc, ppo, tmp_path / "reports")
     page = index.read_text()
     # the BC table, baseline first, with the numbers of the fake runs
@@ -74,17 +109,19 @@ def test_report_from_fake_runs(tmp_path):
     assert "| run | mean drop | [-90, -45] | [-45, +0] | [+0, +45] | [+45, +90] |" in page
     assert "| baseline | **50.0%** | 50.0% | 50.0% | 50.0% | 50.0% |" in page
     assert "| camvla | **0.0%** | 0.0% | 0.0% | 0.0% | 0.0% |" in page
-    assert "| camera_bc | camera | 50.0% / 50.0% | n/a | 75.0% / 75.0% | 1024 |" in page
-    assert "| camera_bc | 50.0% | 25.0% | 75.0% |" in page  # more placements, all episodes pooled
+    assert "- [Residual PPO on the BC policies, camera vs base frame](ppo.md)" in page
     # no ablation has run: each page says so, with the command that runs it
     assert "- [Training-view density (paper Table 4; Table 5 per interval)](density.md) (not run yet)" in page
     assert "`python experiments/bc.py -m ablation=density`" in (tmp_path / "reports" / "density.md").read_text()
     for png in (
         "bc_Lift_Panda_success_vs_azimuth.png",
         "bc_Lift_Panda_hand_eye_error.png",
-        "ppo_Lift_Panda_learning_curves.png",
     ):
         assert f"]({png})" in page
+        assert (tmp_path / "reports" / png).stat().st_size > 5000
+    ppo_page = (tmp_path / "reports" / "ppo.md").read_text()
+    for png in ("ppo_Lift_Panda_success.png", "ppo_Lift_Panda_diagnostics.png"):
+        assert f"]({png})" in ppo_page
         assert (tmp_path / "reports" / png).stat().st_size > 5000
 
 

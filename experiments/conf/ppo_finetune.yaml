@@ -26,7 +26,7 @@ eval:                   # before and after, with the BC harness: the BC runs' ow
   episodes: 20
   videos: 2
 curve:                  # deterministic rollouts every ppo.eval_every env steps
-  episodes: 2           # per view, each on its own placement (seed + i * episodes + j)
+  episodes: 4           # per view, each on its own placement (seed + i * episodes + j)
   unseen_views: 12      # test-grid views between the training views, evenly sub-sampled
   seed: 3000000         # disjoint from the demos', the test's (eval.seed) and the BC selection's
 

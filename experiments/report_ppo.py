@@ -1,0 +1,297 @@
+"""The PPO fine-tuning page: before / start / after with intervals, curves over seeds, diagnostics.
+
+Reads the runs of ``experiments/ppo_finetune.py`` (``<root>/<task>_<robot>/<name>/seed<k>/``) and
+writes ``ppo.md`` with
+
+- the before / start / after table: BC on the test grid as trained (``eval_before``), the starting
+  point on the curve episodes next to BC on the same episodes (``eval_start_check``: they must agree),
+  the fine-tuned policy on the test grid (``eval_after``); mean +- std over seeds [95% t-interval];
+  the failure rate's change; the paired tests (after vs before on identical test episodes: McNemar
+  pooled over seeds and a paired t over seeds);
+- ``ppo_<group>_success.png``: deterministic success vs env steps on training views and on unseen
+  views, mean over seeds with a 95% band (t over seeds; Wilson for one seed), every run on one figure;
+- ``ppo_<group>_diagnostics.png``: the critic's explained variance (on each fresh rollout, before it
+  is fitted), the approximate KL and the clip fraction per update.
+
+Usage:
+    python experiments/report_ppo.py --ppo outputs/ppo --out reports
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+import report_ablations as ablations  # noqa: E402
+
+from camvla_suite.stats import (  # noqa: E402
+    format_rate,
+    format_seeds,
+    mcnemar,
+    paired_comparison,
+    paired_seeds,
+    seed_summary,
+    wilson_interval,
+)
+
+SPLITS = ("train_views", "unseen_views")
+
+
+def _csv(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _json(path: Path):
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def load_runs(root: Path) -> dict[str, dict[str, list[dict]]]:
+    """``{group (task_robot): {run name: [seed entries, by seed]}}``; a seed entry holds its curves
+    and evaluations (None where a stage has not run yet)."""
+    groups: dict[str, dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
+    for seed_dir in sorted(root.glob("*/*/seed*")):
+        if not (seed_dir / "eval_curve.csv").is_file():
+            continue
+        run = _json(seed_dir / "run.json") or {}
+        entry = {
+            "dir": seed_dir,
+            "seed": int(seed_dir.name.removeprefix("seed")),
+            "before": _json(seed_dir / "eval_before" / "results.json"),
+            "after": _json(seed_dir / "eval_after" / "results.json"),
+            "start_check": _json(seed_dir / "eval_start_check" / "rows.json"),
+            "curve": _csv(seed_dir / "eval_curve.csv"),
+            "train_log": _csv(seed_dir / "train_log.csv"),
+            "seconds": run.get("seconds"),
+            "timesteps": run.get("timesteps"),
+            "config": run.get("ppo_config", {}),
+        }
+        groups[seed_dir.parent.parent.name][seed_dir.parent.name].append(entry)
+    for runs in groups.values():
+        for entries in runs.values():
+            entries.sort(key=lambda e: e["seed"])
+    return {g: dict(r) for g, r in groups.items()}
+
+
+def _curve_at(entry: dict, step: int) -> dict[str, tuple[int, int]]:
+    return {
+        r["split"]: (int(r["successes"]), int(r["episodes"])) for r in entry["curve"] if int(r["timesteps"]) == step
+    }
+
+
+def _seeds_cell(entries: list[dict], stage: str, key: str) -> str:
+    rates = [e[stage]["summary"][key] for e in entries if e[stage] is not None]
+    if not rates:
+        return "n/a"
+    return (
+        format_seeds(seed_summary(rates)) if len(rates) > 1 else format_rate(rates[0], _episodes(entries, stage, key))
+    )
+
+
+def _episodes(entries: list[dict], stage: str, key: str) -> int | None:
+    first = next(e[stage] for e in entries if e[stage] is not None)
+    split = key.removeprefix("success_")
+    summary = first["summary"]
+    views = {"seen": summary["views_seen"], "unseen": summary["views_unseen"]}.get(split, summary["views"])
+    return views * (summary["episodes"] // summary["views"])
+
+
+def _start_cell(entries: list[dict], split: str) -> str:
+    """The step-0 rollouts (the starting point) and BC itself on the same episodes, pooled over seeds."""
+    k0 = n0 = kb = nb = 0
+    for e in entries:
+        start = _curve_at(e, 0).get(split)
+        bc = {r["split"]: (r["successes"], r["episodes"]) for r in (e["start_check"] or [])}.get(split)
+        if start is None or bc is None:
+            continue
+        k0, n0, kb, nb = k0 + start[0], n0 + start[1], kb + bc[0], nb + bc[1]
+    if not n0:
+        return "n/a"
+    return f"{format_rate(k0 / n0, n0)} (BC: {k0 if (k0, n0) == (kb, nb) else kb}/{nb})"
+
+
+def _failure_change(entries: list[dict], key: str) -> str:
+    done = [e for e in entries if e["before"] and e["after"]]
+    if not done:
+        return "n/a"
+    before = np.mean([1 - e["before"]["summary"][key] for e in done])
+    after = np.mean([1 - e["after"]["summary"][key] for e in done])
+    return f"{100 * before:.1f}% -> {100 * after:.1f}% ({after / before:.2f}x)" if before > 0 else "no failures"
+
+
+def _tests(entries: list[dict], seen: bool) -> str:
+    done = [e for e in entries if e["before"] and e["after"]]
+    if not done:
+        return "n/a"
+    a, b = [], []
+    for e in done:
+        views = [v["azimuth_deg"] for v in e["after"]["per_view"] if v["seen"] == seen]
+        pair = paired_comparison(e["after"]["episodes"], e["before"]["episodes"], views)
+        a += [True] * pair["a_only"] + [False] * pair["b_only"]
+        b += [False] * pair["a_only"] + [True] * pair["b_only"]
+    discordant = f"{sum(a)} vs {sum(b)} discordant"
+    p = mcnemar(a, b)["p_value"] if a else 1.0
+    text = f"McNemar {discordant}, p = {p:.2g}"
+    if len(done) >= 2:
+        key = "success_seen" if seen else "success_unseen"
+        t = paired_seeds([e["after"]["summary"][key] for e in done], [e["before"]["summary"][key] for e in done])
+        lo, hi = (100 * x for x in t["ci95"])
+        text += f"; t over seeds {100 * t['mean']:+.1f} points [{lo:+.1f}, {hi:+.1f}], p = {t['p_value']:.2g}"
+    return text
+
+
+def before_after_table(runs: dict[str, list[dict]]) -> str:
+    header = [
+        "run",
+        "seeds",
+        "before: BC (test grid) seen / unseen",
+        "start: step 0 (curve episodes) train views / unseen views",
+        "after PPO (test grid) seen / unseen",
+        "failure rate seen, unseen",
+        "env steps",
+        "wall time / seed",
+    ]
+    rows = []
+
+    def both(entries, stage):
+        return f"{_seeds_cell(entries, stage, 'success_seen')} / {_seeds_cell(entries, stage, 'success_unseen')}"
+
+    for name, entries in runs.items():
+        steps = [e["timesteps"] for e in entries if e["timesteps"]]
+        minutes = [e["seconds"] / 60 for e in entries if e["seconds"]]
+        rows.append(
+            [
+                name,
+                len(entries),
+                both(entries, "before"),
+                f"{_start_cell(entries, 'train_views')} / {_start_cell(entries, 'unseen_views')}",
+                both(entries, "after"),
+                f"{_failure_change(entries, 'success_seen')}, {_failure_change(entries, 'success_unseen')}",
+                f"{max(steps):,}" if steps else "running",
+                f"{np.mean(minutes):.0f} min" if minutes else "n/a",
+            ]
+        )
+    lines = ablations._table(header, rows)
+    lines += ["Paired tests, after vs before on identical test episodes (seed k's PPO vs seed k's BC):", ""]
+    for name, entries in runs.items():
+        lines.append(f"- {name}: seen {_tests(entries, True)}; unseen {_tests(entries, False)}")
+    return "\n".join(lines)
+
+
+def _curve_series(entries: list[dict], split: str):
+    """Env steps present in every seed, the mean rate and its 95% band."""
+    per_seed = [
+        {int(r["timesteps"]): (int(r["successes"]), int(r["episodes"])) for r in e["curve"] if r["split"] == split}
+        for e in entries
+    ]
+    steps = sorted(set.intersection(*(set(s) for s in per_seed))) if per_seed else []
+    mean, lo, hi = [], [], []
+    for step in steps:
+        rates = [s[step][0] / s[step][1] for s in per_seed]
+        if len(rates) > 1:
+            summary = seed_summary(rates)
+            band = summary["ci95"]
+        else:
+            band = wilson_interval(*per_seed[0][step])
+            summary = {"mean": rates[0]}
+        mean.append(100 * summary["mean"])
+        lo.append(100 * band[0])
+        hi.append(100 * band[1])
+    return steps, mean, lo, hi
+
+
+def plot_success(runs: dict[str, list[dict]], path: Path) -> Path:
+    def draw(axes):
+        for ax, split in zip(axes, SPLITS, strict=True):
+            for i, (name, entries) in enumerate(runs.items()):
+                steps, mean, lo, hi = _curve_series(entries, split)
+                if not steps:
+                    continue
+                ax.plot(steps, mean, "o-", color=f"C{i}", label=f"{name} ({len(entries)} seeds)")
+                ax.fill_between(steps, lo, hi, color=f"C{i}", alpha=0.2)
+            ax.set_title(split.replace("_", " "))
+            ax.set_xlabel("env steps")
+            ax.set_ylabel("success (%), exploration off")
+
+    return ablations.figure(path, 2, draw, "PPO fine-tuning: deterministic success vs env steps (mean, 95% band)")
+
+
+def plot_diagnostics(runs: dict[str, list[dict]], path: Path) -> Path:
+    keys = (
+        ("ev_rollout", "explained variance (fresh rollout)"),
+        ("approx_kl", "approx KL"),
+        ("clip_fraction", "clip fraction"),
+    )
+
+    def draw(axes):
+        for ax, (key, label) in zip(axes, keys, strict=True):
+            for i, (name, entries) in enumerate(runs.items()):
+                for j, e in enumerate(entries):
+                    rows = [r for r in e["train_log"] if r.get(key) not in ("", None)]
+                    ax.plot(
+                        [int(r["timesteps"]) for r in rows],
+                        [float(r[key]) for r in rows],
+                        "-",
+                        color=f"C{i}",
+                        alpha=0.7,
+                        label=name if j == 0 else None,
+                    )
+            if key == "ev_rollout":
+                ax.axhline(0.5, color="k", lw=0.8, ls="--")
+                ax.set_ylim(-1, 1)
+            ax.set_xlabel("env steps")
+            ax.set_ylabel(label)
+
+    return ablations.figure(path, 3, draw, "PPO diagnostics per update (every seed)", width=4.5)
+
+
+def page(root: Path, out: Path) -> str | None:
+    groups = load_runs(root)
+    if not groups:
+        return None
+    lines = [
+        "# PPO fine-tuning of the BC policies",
+        "",
+        "Regenerate: `python experiments/report_ppo.py --ppo outputs/ppo --out reports` (or `experiments/report.py`).",
+        "Residual PPO (`policies/residual.py`): the BC policy is frozen and executes its chunks; PPO adds a",
+        "zero-initialised per-step residual (`a = a_bc + 0.1 r`). The critic reads the privileged object state",
+        "and is warmed up until it explains > 0.5 of the return variance on a fresh rollout; success-only reward.",
+        "Before / after: the test grid (37 views x 20 placements, the BC runs' own test episodes). Start: the",
+        "step-0 policy on the curve episodes (training views and 12 unseen views, 4 placements each, disjoint",
+        "from the test placements), next to BC itself on the same episodes. Cells over seeds: mean +- std",
+        "[95% t-interval]; one seed: Wilson interval.",
+        "",
+    ]
+    for group, runs in groups.items():
+        lines += [f"## {group}", "", before_after_table(runs), ""]
+        success = plot_success(runs, out / f"ppo_{group}_success.png")
+        diagnostics = plot_diagnostics(runs, out / f"ppo_{group}_diagnostics.png")
+        lines += [f"![success]({success.name})", "", f"![diagnostics]({diagnostics.name})", ""]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ppo", default="outputs/ppo", type=Path)
+    parser.add_argument("--out", default="reports", type=Path)
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    text = page(args.ppo, args.out)
+    if text is None:
+        print(f"no PPO runs under {args.ppo}")
+        return
+    (args.out / "ppo.md").write_text(text + "\n")
+    print(f"wrote {args.out / 'ppo.md'}")
+
+
+if __name__ == "__main__":
+    main()
