@@ -6,7 +6,8 @@ Usage:
 
 Reads every ``<bc>/<task>_<robot>/<run>/eval/results.json``, the evaluation-only ablations under
 ``<ablations>/{noise,drift,off_orbit}/<task>_<robot>/<run>/`` and the PPO runs under
-``<ppo>/<task>_<robot>/<run>/seed<k>/`` (:mod:`report_ppo`), and writes ``<out>/README.md`` (one page linking every table and plot) with:
+``<ppo>/<task>_<robot>/<run>/seed<k>/`` (:mod:`report_ppo`), and writes ``<out>/README.md`` (one
+page linking every table and plot) with:
 
 - per task, the BC table (success seen / unseen, relative drop, hand-eye errors) and a plot of
   success vs azimuth with every variant on it;
