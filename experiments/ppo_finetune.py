@@ -66,7 +66,7 @@ def main(cfg: DictConfig) -> dict:
     from camvla_suite.views import ViewGrid
     from evaluation import EvalConfig, evaluate, format_table
     from policies import CamVLALite, PolicyConfig
-    from policies.ppo import PPOConfig, finetune, finetuned_policy
+    from policies.ppo import CHECKPOINT, PPOConfig, finetune, finetuned_policy
 
     setup_logging()
     started = time.time()
@@ -105,7 +105,7 @@ def main(cfg: DictConfig) -> dict:
         hand_eye=hand_eye,
         seed=cfg.seed,
         device=cfg.device,
-        resume=cfg.resume,
+        resume=bool(cfg.resume) and (run_dir / CHECKPOINT).is_file(),  # nothing to continue: start
         out_dir=str(run_dir),
         **ppo,
     )
@@ -183,7 +183,12 @@ def main(cfg: DictConfig) -> dict:
         if not check.is_file() and pcfg.actor == "residual":
             check.parent.mkdir(parents=True, exist_ok=True)
             write_json(check, curve_eval(CamVLALite.load(init), None))  # BC itself on the step-0 curve episodes
-    out = finetune(pcfg, evaluate_fn=lambda policy, step: curve_eval(policy, None))
+    if (run_dir / "run.json").is_file() and (run_dir / "eval_after" / "results.json").is_file():
+        out = json.loads((run_dir / "run.json").read_text())
+        log.info("%s is finished (%d env steps): re-reporting it", run_dir, out["timesteps"])
+        out = {k: out[k] for k in ("checkpoint", "timesteps", "warmup_done", "train_seconds") if k in out}
+    else:
+        out = finetune(pcfg, evaluate_fn=lambda policy, step: curve_eval(policy, None))
     after_dir = run_dir / "eval_after"
     if (after_dir / "results.json").is_file():
         after = json.loads((after_dir / "results.json").read_text())

@@ -71,7 +71,7 @@ def load_runs(root: Path) -> dict[str, dict[str, list[dict]]]:
             "start_check": _json(seed_dir / "eval_start_check" / "rows.json"),
             "curve": _csv(seed_dir / "eval_curve.csv"),
             "train_log": _csv(seed_dir / "train_log.csv"),
-            "seconds": run.get("seconds"),
+            "seconds": run.get("train_seconds"),
             "timesteps": run.get("timesteps"),
             "config": run.get("ppo_config", {}),
         }
@@ -158,7 +158,7 @@ def before_after_table(runs: dict[str, list[dict]]) -> str:
         "after PPO (test grid) seen / unseen",
         "failure rate seen, unseen",
         "env steps",
-        "wall time / seed",
+        "PPO wall time / seed",
     ]
     rows = []
 

@@ -43,6 +43,7 @@ import csv
 import dataclasses
 import logging
 import os
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -271,6 +272,7 @@ class FineTunePPO(PPO):
         self.critic_warmup_max_steps = int(critic_warmup_max_steps)
         self.warmup_done = self.critic_warmup_max_steps == 0
         self.train_log = train_log
+        self.wall_seconds = 0.0  # time in learn() over every session of the run (saved, resumed)
         super().__init__(*args, **kwargs)
 
     def _update_learning_rate(self, optimizers) -> None:
@@ -368,6 +370,7 @@ def _callbacks(cfg: PPOConfig, out_dir: Path, evaluate_now: Callable[[Any], None
         def _on_training_start(self) -> None:
             self.last = self.num_timesteps
             self.curve = out_dir / "learning_curve.csv"
+            self.started, self.before = time.time(), self.model.wall_seconds
 
         def _on_rollout_end(self) -> None:
             buf, succ = self.model.ep_info_buffer, self.model.ep_success_buffer
@@ -382,6 +385,7 @@ def _callbacks(cfg: PPOConfig, out_dir: Path, evaluate_now: Callable[[Any], None
                         "episodes": len(buf),
                     },
                 )
+            self.model.wall_seconds = self.before + time.time() - self.started
             if cfg.checkpoint_every and self.num_timesteps - self.last >= cfg.checkpoint_every:
                 save_atomic(self.model, out_dir / CHECKPOINT)
                 self.last = self.num_timesteps
@@ -544,6 +548,7 @@ def finetune(cfg: PPOConfig, evaluate_fn: Callable[[Any, int], list[dict]] | Non
         evaluate_now(model)  # the starting point (step 0 of a new run)
         remaining = cfg.total_timesteps - model.num_timesteps
         if remaining > 0:
+            started, before = time.time(), model.wall_seconds
             model.learn(
                 remaining,
                 callback=_callbacks(cfg, out_dir, evaluate_now),
@@ -551,9 +556,15 @@ def finetune(cfg: PPOConfig, evaluate_fn: Callable[[Any, int], list[dict]] | Non
                 reset_num_timesteps=not cfg.resume,
                 tb_log_name="ppo",
             )
+            model.wall_seconds = before + time.time() - started
         save_atomic(model, ckpt)
         evaluate_now(model)
-        out = {"checkpoint": str(ckpt), "timesteps": int(model.num_timesteps), "warmup_done": model.warmup_done}
+        out = {
+            "checkpoint": str(ckpt),
+            "timesteps": int(model.num_timesteps),
+            "warmup_done": model.warmup_done,
+            "train_seconds": model.wall_seconds,
+        }
         if not residual:
             variant = f"{source.config.variant}+ppo"
             out["policy"] = str(_full_policy(model, cfg.init, cfg.policy, variant).save(out_dir / "policy.pt"))

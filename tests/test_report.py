@@ -66,7 +66,7 @@ def fake_ppo_runs(root: Path) -> None:
                 "timesteps,phase,ev_rollout,explained_variance,value_loss,policy_gradient_loss,approx_kl,"
                 "clip_fraction,entropy_loss,std\n512,warmup,0.1,0.1,1.0,,,,,\n1024,ppo,0.7,0.7,0.5,0.0,0.01,0.1,-3,0.3\n"
             )
-            write(run / "run.json", {"seconds": 600.0, "timesteps": 1024, "ppo_config": {}})
+            write(run / "run.json", {"train_seconds": 600.0, "timesteps": 1024, "ppo_config": {}})
 
 
 SPLITS = ("train_views", "unseen_views")

@@ -16,7 +16,8 @@ name: null              # run name; null = <action_frame>_<bc|scratch>
 out_root: outputs/ppo
 seed: 0
 device: auto
-resume: false           # continue a killed run (finished evaluations are read back)
+resume: false           # continue a killed run, or start it if it has no checkpoint yet (finished evaluations
+                        # are read back; a finished run is only re-reported): re-running a sweep does what is missing
 overwrite: false        # delete an existing run folder of the same name first
 
 # ppo.* and eval.* default to policies.ppo.PPOConfig and evaluation.EvalConfig (experiments/defaults.py);
@@ -33,5 +34,8 @@ curve:                  # deterministic rollouts every ppo.eval_every env steps
 hydra:
   run:
     dir: ${out_root}/hydra/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:                # -m seed=0,1,2 'init=.../seed${seed}/train/policy.pt': the jobs one after another
+    dir: ${out_root}/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
   job:
     chdir: false
