@@ -100,6 +100,7 @@ def main(cfg: DictConfig) -> dict:
         horizon=cfg.env.horizon,
         base_yaw_deg=cfg.env.base_yaw_deg,
         init=init,
+        image_size=CamVLALite.load(init).config.image_size if init else PPOConfig.image_size,
         policy=scratch_policy,
         action_frame=cfg.action_frame,
         hand_eye=hand_eye,

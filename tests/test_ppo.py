@@ -216,3 +216,36 @@ def test_residual_env_renders_once_per_chunk_and_acts_the_same(bc_policies):
     np.testing.assert_array_equal(trajectories[0], trajectories[1])
     k = TINY["n_action_steps"]
     assert renders[1] == 13 and renders[0] == 1 + 12 // k  # reset + one frame per chunk
+
+
+@pytest.mark.parametrize("frame", ["camera", "base"])
+def test_ppo_finetune_script_smoke_per_frame(bc_policies, tmp_path, frame):
+    """``experiments/ppo_finetune.py debug=ppo_smoke``: before, the start check, PPO, after, the table;
+    run again with resume=true it only re-reports."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    init = bc_policies["camvla" if frame == "camera" else "baseline"]
+    command = [
+        sys.executable,
+        str(root / "experiments" / "ppo_finetune.py"),
+        f"action_frame={frame}",
+        f"init={init}",
+        "debug=ppo_smoke",
+        f"out_root={tmp_path}",
+        "ppo.n_envs=1",
+        "ppo.progress_bar=false",
+        "eval.workers=1",
+        "eval.progress=false",
+    ]
+    for attempt in range(2):
+        done = subprocess.run([*command, *(["resume=true"] if attempt else [])], capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr[-3000:]
+    run = tmp_path / "Lift_Panda" / f"{frame}_residual" / "seed0"
+    info = json.loads((run / "run.json").read_text())
+    assert info["timesteps"] == 128 and "is finished" in done.stdout + done.stderr
+    assert {"eval_before", "eval_after", "eval_start_check"} <= {p.name for p in run.iterdir()}
+    assert "after PPO" in (run / "results.md").read_text()
