@@ -115,7 +115,7 @@ class PPOConfig:
     reward_shaping: bool = False  # False: success only (1, then the episode ends); True: robosuite's dense reward
     normalize_reward: bool = True  # divide rewards by a running std of the discounted return
     n_envs: int = 2
-    total_timesteps: int = 300_000
+    total_timesteps: int = 100_000  # ~35 min on 2 cores (see reports/ppo.md)
     n_steps: int = 1024  # per env per rollout
     batch_size: int = 256
     n_epochs: int = 10
@@ -134,7 +134,7 @@ class PPOConfig:
     critic_warmup_ev: float = 0.5  # the actor waits until the critic explains this much return variance
     critic_warmup_max_steps: int = 100_000  # env steps; 0 = no warm-up
     checkpoint_every: int = 16_384
-    eval_every: int = 50_000  # env steps between evaluate_fn calls (and at the start and the end)
+    eval_every: int = 25_000  # env steps between evaluate_fn calls (and at the start and the end)
     seed: int = 0
     device: str = "auto"
     resume: bool = False
