@@ -33,7 +33,7 @@ from camvla_suite.logs import setup_logging, write_json  # noqa: E402
 log = logging.getLogger("ppo_throughput")
 
 
-def env_stack(init: str, object_obs: bool):
+def env_stack(init: str, object_obs: bool, head: bool = True):
     from camvla_suite.envs import make_env
     from camvla_suite.views import ViewGrid
     from policies import CamVLALite
@@ -41,7 +41,9 @@ def env_stack(init: str, object_obs: bool):
 
     bc = CamVLALite.load(init).eval()
     env = make_env("Lift", image_size=bc.config.image_size, terminate_on_success=True, object_obs=object_obs)
-    hand_eye = bc.predict_hand_eye if bc.config.action_frame == "camera" else None
+    hand_eye = None
+    if bc.config.action_frame == "camera":
+        hand_eye = bc.predict_hand_eye if head else "ground_truth"
     env = camera_stack(
         env,
         ViewGrid.named("train15"),
@@ -70,7 +72,7 @@ def loops(init: str, instruction: str):
     rng = np.random.default_rng(0)
     out = {}
 
-    env, _ = env_stack(init, object_obs=False)
+    env, _ = env_stack(init, object_obs=False, head=False)  # random actions: the ground-truth rotation
     out["raw"] = (lambda: any(env.step(rng.uniform(-1, 1, 7))[2:4]), lambda: env.reset())
 
     for name, k in (("bc_chunks", None), ("bc_every_step", 1)):
