@@ -119,7 +119,9 @@ class PPOConfig:
     n_steps: int = 1024  # per env per rollout
     batch_size: int = 256
     n_epochs: int = 10
-    learning_rate: float = 3e-4  # the actor's
+    # the actor's; 3e-4 (ResiP's, with ~700k samples per update) moved too far per update of 2,048
+    # samples in the pilot: clip fraction 0.3-0.37 and training-view success falling after 50k steps
+    learning_rate: float = 1e-4
     critic_learning_rate: float = 1e-3
     gamma: float = 0.99
     gae_lambda: float = 0.95
@@ -127,7 +129,7 @@ class PPOConfig:
     ent_coef: float = 0.0
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
-    target_kl: float | None = 0.05
+    target_kl: float | None = 0.02  # SB3 stops an update's epochs at 1.5 x this
     # residual: the SB3 action's std; executed noise is residual_scale * exp(log_std) = 0.037 in
     # action units. full: the action's own std (-3.5: 0.03; -2 already broke every grasp).
     log_std_init: float = -1.0
