@@ -253,10 +253,6 @@ class ResidualActorCritic(MultiInputActorCriticPolicy):
             {"params": self.critic_parameters(), "lr": lr, "name": "critic"},
         ]
 
-    def residual_mean(self, policy_inputs: torch.Tensor) -> torch.Tensor:
-        """The deterministic residual (B, 7) for ``obs["policy"]`` rows, before clipping."""
-        return self.action_net(self.mlp_extractor.policy_net(policy_inputs))
-
 
 def residual_policy_kwargs(log_std_init: float, actor_hidden=(256, 256), critic_hidden=(256, 256)) -> dict:
     """``policy_kwargs`` for ``PPO(ResidualActorCritic, ...)``."""
@@ -275,14 +271,16 @@ class ResidualPolicy:
 
     Args:
         bc: the BC policy (a copy is kept).
-        actor: the :class:`ResidualActorCritic` (a frozen copy is kept).
+        actor: the :class:`ResidualActorCritic` (a frozen copy of its mean network is kept).
         scale, horizon: as in training (:class:`ResidualEnv`).
         label: the name in result tables.
     """
 
     def __init__(self, bc: CamVLALite, actor: ResidualActorCritic, scale: float, horizon: int, label: str):
         self.inputs = ResidualInputs(copy.deepcopy(bc).cpu(), horizon)
-        self.actor = copy.deepcopy(actor).cpu().eval()
+        # the deterministic actor alone (the SB3 policy also holds its last distribution, whose
+        # tensors after an update carry autograd history and cannot be copied)
+        self.actor = copy.deepcopy(nn.Sequential(actor.mlp_extractor.policy_net, actor.action_net)).cpu().eval()
         self.scale = _check_scale(scale)
         self.label = label
         c = bc.config
@@ -302,5 +300,5 @@ class ResidualPolicy:
     def select_action(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         action, vector = self.inputs.step(obs)
         with torch.no_grad():
-            residual = self.actor.residual_mean(torch.from_numpy(vector)[None])[0].numpy()
+            residual = self.actor(torch.from_numpy(vector)[None])[0].numpy()
         return (action + self.scale * np.clip(residual, -1.0, 1.0)).astype(np.float32)

@@ -199,3 +199,14 @@ def test_the_actor_moves_once_the_critic_explains_the_returns(bc, tmp_path):
     model.learn(64)
     assert model.warmup_done
     assert any(not torch.equal(a, b) for a, b in zip(actor0, _actor_state(model), strict=True))
+    # right after an update (SB3 keeps that update's distribution, with autograd history), the
+    # evaluation's copy of the actor is made and acts with the updated mean
+    policy = ResidualPolicy(bc, model.policy, 0.1, 20, "after")
+    obs = ObjectEnv().reset(seed=1)[0]
+    policy.reset(INSTRUCTION)
+    expected, _ = model.policy.predict(
+        ResidualEnv(ObjectEnv(), copy.deepcopy(bc), INSTRUCTION, 0.1, 20).reset(seed=1)[0], deterministic=True
+    )
+    solo = copy.deepcopy(bc)
+    solo.reset(INSTRUCTION)
+    np.testing.assert_allclose(policy.select_action(obs), solo.select_action(obs) + 0.1 * expected, atol=1e-6)
