@@ -396,17 +396,18 @@ def _callbacks(cfg: PPOConfig, out_dir: Path, evaluate_now: Callable[[Any], None
             return True
 
     class EvalCurve(BaseCallback):
-        """``evaluate_now(model)`` every ``eval_every`` env steps (after the update that crosses it)."""
-
-        def _on_training_start(self) -> None:
-            self.last = self.num_timesteps
+        """``evaluate_now(model)`` each time the env steps cross a multiple of ``eval_every`` (so the
+        seeds of a sweep, and a resumed run, are evaluated at the same steps)."""
 
         def _on_rollout_end(self) -> None:
             # rollout_end comes before the update of that rollout: evaluate the weights as they
             # are, which is what every env step so far was collected with
-            if self.num_timesteps - self.last >= cfg.eval_every:
+            if self.num_timesteps // cfg.eval_every > getattr(self, "last", self.num_timesteps) // cfg.eval_every:
                 evaluate_now(self.model)
-                self.last = self.num_timesteps
+            self.last = self.num_timesteps
+
+        def _on_training_start(self) -> None:
+            self.last = self.num_timesteps
 
         def _on_step(self) -> bool:
             return True
@@ -547,7 +548,8 @@ def finetune(cfg: PPOConfig, evaluate_fn: Callable[[Any, int], list[dict]] | Non
                 tensorboard_log=str(out_dir / "tb"),
                 policy_kwargs=kwargs,
             )
-        evaluate_now(model)  # the starting point (step 0 of a new run)
+        if model.num_timesteps == 0:
+            evaluate_now(model)  # the starting point
         remaining = cfg.total_timesteps - model.num_timesteps
         if remaining > 0:
             started, before = time.time(), model.wall_seconds
