@@ -216,7 +216,7 @@ def plot_success(runs: dict[str, list[dict]], path: Path) -> Path:
                 steps, mean, lo, hi = _curve_series(entries, split)
                 if not steps:
                     continue
-                ax.plot(steps, mean, "o-", color=f"C{i}", label=f"{name} ({len(entries)} seeds)")
+                ax.plot(steps, mean, "o-", color=f"C{i}", label=f"{name} (seeds: {len(entries)})")
                 ax.fill_between(steps, lo, hi, color=f"C{i}", alpha=0.2)
             ax.set_title(split.replace("_", " "))
             ax.set_xlabel("env steps")

@@ -253,6 +253,22 @@ def _read_rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def _truncate_rows(path: Path, timesteps: int) -> None:
+    """Drop the rows logged after ``timesteps`` (a killed run's steps past its last checkpoint,
+    which the resumed run collects again)."""
+    rows = _read_rows(path)
+    kept = [r for r in rows if int(r["timesteps"]) <= timesteps]
+    if len(kept) == len(rows):
+        return
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(kept)
+    os.replace(tmp, path)
+    log.info("%s: dropped %d rows past the checkpoint at %d env steps", path.name, len(rows) - len(kept), timesteps)
+
+
 class FineTunePPO(PPO):
     """SB3 PPO with per-group learning rates and a critic-only warm-up (module docstring).
 
@@ -518,7 +534,8 @@ def finetune(cfg: PPOConfig, evaluate_fn: Callable[[Any, int], list[dict]] | Non
         "train_log": str(out_dir / "train_log.csv"),
     }
     curve = out_dir / "eval_curve.csv"
-    evaluated = {int(r["timesteps"]) for r in _read_rows(curve)}
+
+    evaluated: set[int] = set()
 
     def evaluate_now(model) -> None:
         step = int(model.num_timesteps)
@@ -532,6 +549,8 @@ def finetune(cfg: PPOConfig, evaluate_fn: Callable[[Any, int], list[dict]] | Non
         if cfg.resume:
             model = FineTunePPO.load(ckpt, env=venv, device=device, custom_objects=warmup)
             log.info("resumed %s at %d env steps", ckpt, model.num_timesteps)
+            for name in ("train_log.csv", "learning_curve.csv", "eval_curve.csv"):
+                _truncate_rows(out_dir / name, model.num_timesteps)
         else:
             if residual:
                 policy_class, kwargs = ResidualActorCritic, residual_policy_kwargs(cfg.log_std_init)
@@ -548,6 +567,7 @@ def finetune(cfg: PPOConfig, evaluate_fn: Callable[[Any, int], list[dict]] | Non
                 tensorboard_log=str(out_dir / "tb"),
                 policy_kwargs=kwargs,
             )
+        evaluated.update(int(r["timesteps"]) for r in _read_rows(curve))
         if model.num_timesteps == 0:
             evaluate_now(model)  # the starting point
         remaining = cfg.total_timesteps - model.num_timesteps

@@ -116,6 +116,12 @@ def test_residual_ppo_smoke_run_both_frames_resumes(bc_policies, tmp_path, frame
     assert [int(r["timesteps"]) for r in csv.DictReader(open(run / "train_log.csv"))] == [32, 64]
     assert [int(r["timesteps"]) for r in csv.DictReader(open(run / "eval_curve.csv"))] == [0, 32, 64]
     assert (run / "vecnormalize.pkl").is_file()
+    # a kill after the checkpoint at 64 but before the next one leaves rows past 64 behind: the
+    # resumed run drops them and logs those steps once
+    with open(run / "train_log.csv", "a") as f:
+        f.write("96,ppo,0.5,0.5,1,0,0.01,0.1,-3,0.3\n")
+    again = finetune(_config(tmp_path, init, frame, total_timesteps=96, resume=True), evaluate_fn)
+    assert [int(r["timesteps"]) for r in csv.DictReader(open(run / "train_log.csv"))] == [32, 64, 96]
     policy = finetuned_policy(_config(tmp_path, init, frame))
     assert isinstance(policy, ResidualPolicy) and policy.action_frame == frame
 
