@@ -166,15 +166,17 @@ def before_after_table(runs: dict[str, list[dict]]) -> str:
         return f"{_seeds_cell(entries, stage, 'success_seen')} / {_seeds_cell(entries, stage, 'success_unseen')}"
 
     for name, entries in runs.items():
-        steps = [e["timesteps"] for e in entries if e["timesteps"]]
-        minutes = [e["seconds"] / 60 for e in entries if e["seconds"]]
+        done = [e for e in entries if e["after"]]  # before vs after over the same (finished) seeds
+        running = len(entries) - len(done)
+        steps = [e["timesteps"] for e in done if e["timesteps"]]
+        minutes = [e["seconds"] / 60 for e in done if e["seconds"]]
         rows.append(
             [
                 name,
-                len(entries),
-                both(entries, "before"),
+                f"{len(done)}" + (f" (+{running} running)" if running else ""),
+                both(done, "before") if done else "n/a",
                 f"{_start_cell(entries, 'train_views')} / {_start_cell(entries, 'unseen_views')}",
-                both(entries, "after"),
+                both(done, "after") if done else "n/a",
                 f"{_failure_change(entries, 'success_seen')}, {_failure_change(entries, 'success_unseen')}",
                 f"{max(steps):,}" if steps else "running",
                 f"{np.mean(minutes):.0f} min" if minutes else "n/a",
