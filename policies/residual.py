@@ -41,6 +41,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from policies.camvla_lite import ACTION_DIM, CamVLALite
+from policies.sb3 import ActorCriticGroups
 
 __all__ = ["ResidualActorCritic", "ResidualEnv", "ResidualInputs", "ResidualPolicy", "residual_policy_kwargs"]
 
@@ -213,11 +214,12 @@ class SplitExtractor(nn.Module):
         return self.value_net(features)
 
 
-class ResidualActorCritic(MultiInputActorCriticPolicy):
+class ResidualActorCritic(ActorCriticGroups, MultiInputActorCriticPolicy):
     """SB3 actor-critic of the residual (see the module docstring).
 
     The actor's last layer is zero (weights and bias), so its mean is exactly 0 until PPO moves it;
-    ``parameter_groups()`` gives the actor and the critic their own learning rates.
+    ``parameter_groups()`` (:class:`~policies.sb3.ActorCriticGroups`) gives the actor and the critic
+    their own learning rates.
     """
 
     def __init__(self, *args, actor_hidden=(256, 256), critic_hidden=(256, 256), **kwargs):
@@ -243,15 +245,6 @@ class ResidualActorCritic(MultiInputActorCriticPolicy):
 
     def actor_parameters(self) -> list[nn.Parameter]:
         return [*self.mlp_extractor.policy_net.parameters(), *self.action_net.parameters(), self.log_std]
-
-    def critic_parameters(self) -> list[nn.Parameter]:
-        return [*self.mlp_extractor.value_net.parameters(), *self.value_net.parameters()]
-
-    def parameter_groups(self, lr: float) -> list[dict[str, Any]]:
-        return [
-            {"params": self.actor_parameters(), "lr": lr, "name": "actor"},
-            {"params": self.critic_parameters(), "lr": lr, "name": "critic"},
-        ]
 
 
 def residual_policy_kwargs(log_std_init: float, actor_hidden=(256, 256), critic_hidden=(256, 256)) -> dict:

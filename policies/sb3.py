@@ -37,7 +37,14 @@ from torch import nn
 from policies.camvla_lite import CamVLALite
 from policies.config import PolicyConfig
 
-__all__ = ["CamVLAActorCritic", "CamVLAFeatures", "FirstActionMean", "load_source_policy", "policy_kwargs"]
+__all__ = [
+    "ActorCriticGroups",
+    "CamVLAActorCritic",
+    "CamVLAFeatures",
+    "FirstActionMean",
+    "load_source_policy",
+    "policy_kwargs",
+]
 
 ACTION_DIM = 7
 
@@ -124,7 +131,23 @@ class FirstActionMean(nn.Module):
         return chunk[:, :ACTION_DIM] * self.action_std + self.action_mean
 
 
-class CamVLAActorCritic(MultiInputActorCriticPolicy):
+class ActorCriticGroups:
+    """Optimizer groups ``actor`` / ``critic`` for :class:`policies.ppo.FineTunePPO` (its two learning
+    rates, and the critic-only warm-up): a policy class defines ``actor_parameters()``; the critic is
+    SB3's value MLP and head."""
+
+    def critic_parameters(self) -> list[nn.Parameter]:
+        """The value MLP and head (a shared features extractor belongs to the actor's group)."""
+        return [*self.mlp_extractor.value_net.parameters(), *self.value_net.parameters()]
+
+    def parameter_groups(self, lr: float) -> list[dict[str, Any]]:
+        return [
+            {"params": self.actor_parameters(), "lr": lr, "name": "actor"},
+            {"params": self.critic_parameters(), "lr": lr, "name": "critic"},
+        ]
+
+
+class CamVLAActorCritic(ActorCriticGroups, MultiInputActorCriticPolicy):
     """SB3 actor-critic from a CamVLA-lite policy (see the module docstring)."""
 
     def _build(self, lr_schedule) -> None:
@@ -137,17 +160,6 @@ class CamVLAActorCritic(MultiInputActorCriticPolicy):
     def actor_parameters(self) -> list[nn.Parameter]:
         """What PPO's policy loss moves: the shared features, the actor mean and ``log_std``."""
         return [*self.features_extractor.parameters(), *self.action_net.parameters(), self.log_std]
-
-    def critic_parameters(self) -> list[nn.Parameter]:
-        """The value MLP and head (the critic also reads the shared features, which it does not own)."""
-        return [*self.mlp_extractor.value_net.parameters(), *self.value_net.parameters()]
-
-    def parameter_groups(self, lr: float) -> list[dict[str, Any]]:
-        """Optimizer groups ``actor`` (including the shared features) and ``critic``."""
-        return [
-            {"params": self.actor_parameters(), "lr": lr, "name": "actor"},
-            {"params": self.critic_parameters(), "lr": lr, "name": "critic"},
-        ]
 
 
 def policy_kwargs(
