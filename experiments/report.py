@@ -66,19 +66,23 @@ _REFERENCE = None  # bc.yaml's defaults, composed once
 def load_bc(root: Path) -> dict[str, list[dict]]:
     """task_robot -> results of every BC run (sorted: baseline first, then by name). A run is named
     by its ``run.json`` (:func:`run_identity`); the folder name only for a run without one. A
-    ``seeds=[...]`` run enters the single-run pages with its lowest finished seed (labelled so);
-    ``report_competence`` aggregates all of its seeds."""
+    ``seeds=[...]`` run enters the single-run pages with its lowest finished seed (labelled so), and
+    carries every finished seed's results in ``_seeds`` (lowest first; a one-training run: itself)
+    for the pages that aggregate seeds (density; ``report_competence`` reads its own)."""
     runs = defaultdict(list)
     single = sorted(root.glob("*/*/eval/results.json"))
-    seeded = {}
+    seeded = defaultdict(list)
     for path in sorted(root.glob("*/*/seed*/eval/results.json"), key=lambda p: int(p.parent.parent.name[4:])):
-        seeded.setdefault(path.parent.parent.parent, path)  # the lowest seed per run
-    for path, is_seed in [*((p, False) for p in single), *((p, True) for p in seeded.values())]:
+        seeded[path.parent.parent.parent].append(path)  # a run's finished seeds, lowest first
+    for paths, is_seed in [*(([p], False) for p in single), *((ps, True) for ps in seeded.values())]:
+        path = paths[0]
         res = json.loads(path.read_text())
+        res["_seeds"] = [res, *(json.loads(p.read_text()) for p in paths[1:])]
         run_dir = path.parent.parent
         info_path = run_dir / "run.json"
         info = json.loads(info_path.read_text()) if info_path.is_file() else None
-        res["_run"] = run_identity(info) if info is not None else run_dir.name
+        folder = run_dir.parent.name if is_seed else run_dir.name  # a seed's run: the folder above seed<k>
+        res["_run"] = run_identity(info) if info is not None else folder
         res["_config"] = None if info is None else info["config"]
         group = run_dir.parent.name
         if is_seed:

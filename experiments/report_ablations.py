@@ -17,6 +17,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
+import report_competence as competence
 
 from camvla_suite import tasks as camvla_tasks
 from camvla_suite.stats import format_rate, wilson_interval
@@ -181,54 +182,80 @@ def _density_name(variant: str, interval: int) -> str:
 
 
 def density_page(bc: dict[str, Runs], out: Path, drop_table) -> str | None:
+    """Table 4 over every finished training seed (mean +- std [t-interval]; one seed: Wilson), Table 5
+    per interval, and the paired tests of the paper's claims on identical episodes."""
     lines = [f"# {NOT_RUN['density.md'][0]}", ""]
     found = False
     for group, runs in bc.items():
         if not any(_density_name(v, i) in runs for v in DENSITY_VARIANTS for i in (30, 45)):
             continue
         found = True
-        rows, missing = [], []
+        rows, missing, seeded = [], [], []
         for interval in INTERVALS:
             for v in DENSITY_VARIANTS:
-                r = runs.get(_density_name(v, interval))
-                if r is None:
-                    missing.append(_density_name(v, interval))
+                name = _density_name(v, interval)
+                if name not in runs:
+                    missing.append(name)
                     continue
-                s = r["summary"]
+                results = runs[name].get("_seeds", [runs[name]])
+                seeded.append({"name": name, "results": results})
+                rot = competence.mean_present(r["summary"]["rot_err_deg"] for r in results)
+                trans = competence.mean_present(r["summary"]["trans_err_cm"] for r in results)
                 rows.append(
                     [
                         f"{interval} deg",
                         v,
-                        _rate(s, "success_seen"),
-                        _rate(s, "success_unseen"),
-                        format_rate(s["relative_drop_mean"]),
-                        num(s["rot_err_deg"]),
-                        num(s["trans_err_cm"]),
+                        len(results),
+                        competence.rate_cell(results, "success_seen"),
+                        competence.rate_cell(results, "success_unseen"),
+                        competence.over_seeds([r["summary"]["relative_drop_mean"] for r in results]),
+                        num(rot),
+                        num(trans),
                     ]
                 )
-        header = ["training interval", "variant", "success seen", "success unseen", "relative drop"]
+        header = ["training interval", "variant", "seeds", "success seen", "success unseen", "relative drop"]
         header += ["rot err (deg)", "trans err (cm)"]
 
         def draw(axes, runs=runs):
             for i, v in enumerate(DENSITY_VARIANTS):
-                got = [(k, runs.get(_density_name(v, k))) for k in INTERVALS]
-                got = [(k, r) for k, r in got if r is not None]
+                got = [(k, runs[_density_name(v, k)]) for k in INTERVALS if _density_name(v, k) in runs]
+                got = [(k, r.get("_seeds", [r])) for k, r in got]
                 xs = [k for k, _ in got]
-                axes[0].plot(xs, [100 * r["summary"]["success_unseen"] for _, r in got], "o-", color=f"C{i}", label=v)
-                err = [(k, r["summary"]["rot_err_deg"]) for k, r in got if r["summary"]["rot_err_deg"] is not None]
+                unseen = [100 * np.array([r["summary"]["success_unseen"] for r in rs]) for _, rs in got]
+                std = [u.std(ddof=1) if u.size > 1 else 0.0 for u in unseen]
+                axes[0].errorbar(xs, [u.mean() for u in unseen], yerr=std, fmt="o-", color=f"C{i}", capsize=3, label=v)
+                err = [(k, competence.mean_present(r["summary"]["rot_err_deg"] for r in rs)) for k, rs in got]
+                err = [(k, e) for k, e in err if e is not None]
                 if err:
                     axes[1].plot(*zip(*err, strict=True), "o-", color=f"C{i}", label=v)
-            for ax, label in zip(axes, ("success on unseen views (%)", "hand-eye rotation error (deg)"), strict=True):
+            labels = ("success on unseen views (%, mean +- std over seeds)", "hand-eye rotation error (deg)")
+            for ax, label in zip(axes, labels, strict=True):
                 ax.set_xticks(INTERVALS)
                 ax.set_xlabel("training-view interval (deg)")
                 ax.set_ylabel(label)
 
         plot = figure(out / f"density_{group}.png", 2, draw, f"{group}: fewer training views")
         lines += [f"## {group}", "", HEAD_NOTE, "", *_table(header, rows), f"![density]({plot.name})", ""]
+        pairs = [(_density_name("camvla", i), _density_name("baseline", i)) for i in INTERVALS]
+        pairs += [(_density_name("camvla_dagger", i), _density_name("camvla", i)) for i in INTERVALS]
+        pairs += [(v, _density_name(v, i)) for v in DENSITY_VARIANTS for i in (30, 45)]
+        tests = competence.comparisons(seeded, pairs)
+        if tests:
+            lines += [
+                "### Paired tests of the paper's claims",
+                "",
+                "CamVLA vs the baseline and predicted vs ground-truth rotation at each density; denser vs sparser",
+                "training views per variant. Episodes are matched by view and placement, seed k against seed k:",
+                "`seen` are the views both runs trained on, `unseen` the views neither did (so for 15 vs 30 deg",
+                "the unseen row is the views off the 15-deg grid).",
+                "",
+                tests,
+                "",
+            ]
         for interval in (30, 45):
             have = [runs[_density_name(v, interval)] for v in DENSITY_VARIANTS if _density_name(v, interval) in runs]
             if have:
-                lines += [f"### Relative drop per {interval}-deg interval", "", drop_table(have), ""]
+                lines += [f"### Relative drop per {interval}-deg interval (lowest seed)", "", drop_table(have), ""]
         lines += missing_note(missing, "python experiments/bc.py -m ablation=density")
     return "\n".join(lines) if found else None
 

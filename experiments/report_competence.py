@@ -77,7 +77,7 @@ def describe(info: dict) -> dict:
     }
 
 
-def _rate_cell(results: list[dict], key: str) -> str:
+def rate_cell(results: list[dict], key: str) -> str:
     values = [r["summary"][key] for r in results]
     if any(v is None for v in values):
         return "n/a"
@@ -89,7 +89,7 @@ def _rate_cell(results: list[dict], key: str) -> str:
     return format_seeds(seed_summary(values))
 
 
-def _mean(values) -> float | None:
+def mean_present(values) -> float | None:
     values = [v for v in values if v is not None]
     return sum(values) / len(values) if values else None
 
@@ -133,7 +133,7 @@ def table(rows: list[dict]) -> str:
         d = describe(row["info"][0])
         s0 = row["results"][0]["summary"]
         eps = row["results"][0]["per_view"][0]["episodes"]
-        rot = _mean(r["summary"]["rot_err_deg"] for r in row["results"])
+        rot = mean_present(r["summary"]["rot_err_deg"] for r in row["results"])
         chosen = [i["train"].get("selected_step") for i in row["info"]]
         steps = f"{d['steps']} ({', '.join(str(c) for c in chosen)})" if all(chosen) else str(d["steps"])
         if row.get("extra") == "eval_last":
@@ -141,8 +141,8 @@ def table(rows: list[dict]) -> str:
         lines.append(
             f"| {row['name']} | {d['variant']} | {d['train_views']} | "
             f"{d['temperature'] if d['observation'] == 'image' else 'n/a'} | {steps} | {len(row['results'])} | "
-            f"{s0['views']} x {eps} | {_rate_cell(row['results'], 'success_seen')} | "
-            f"{_rate_cell(row['results'], 'success_unseen')} | {'n/a' if rot is None else f'{rot:.2f}'} | "
+            f"{s0['views']} x {eps} | {rate_cell(row['results'], 'success_seen')} | "
+            f"{rate_cell(row['results'], 'success_unseen')} | {'n/a' if rot is None else f'{rot:.2f}'} | "
             f"{_wall_minutes(row)} |"
         )
     return "\n".join(lines)
@@ -152,7 +152,7 @@ def table(rows: list[dict]) -> str:
 VARIANTS = ("baseline", "camvla", "camvla_dagger", "camvla_star", "camvla_ddagger")
 
 
-def _over_seeds(values: list) -> str:
+def over_seeds(values: list) -> str:
     """A rate over seeds (mean +- std [t-interval]), or one seed's rate; n/a when missing."""
     values = [v for v in values if v is not None]
     if not values:
@@ -176,9 +176,9 @@ def variants_table(rows: list[dict]) -> str:
         trained = by_name[name]["info"][0]["policy"]  # run.json: what the network is and how it ran
         p = {**trained, **results[0].get("policy", {})}
         p.setdefault("hand_eye_at_execution", trained.get("hand_eye", "n/a"))
-        cells = [_over_seeds([r["summary"][k] for r in results]) for k in ("success_seen", "success_unseen")]
-        drop = _over_seeds([r["summary"].get("relative_drop_mean") for r in results])
-        rot = _mean(r["summary"]["rot_err_deg"] for r in results)
+        cells = [over_seeds([r["summary"][k] for r in results]) for k in ("success_seen", "success_unseen")]
+        drop = over_seeds([r["summary"].get("relative_drop_mean") for r in results])
+        rot = mean_present(r["summary"]["rot_err_deg"] for r in results)
         lines.append(
             f"| {name} | {p.get('state_frame', 'base')} | {p.get('action_frame', 'base')} | "
             f"{p['hand_eye_at_execution']} | "
@@ -202,8 +202,8 @@ def drops_table(rows: list[dict]) -> str:
         per_seed = [{tuple(d["interval"]): d["drop"] for d in r["relative_drops"]} for r in row["results"]]
         if any(set(d) != set(intervals) for d in per_seed):
             continue  # another training grid: another set of intervals
-        cells = [format_rate(_mean(d[i] for d in per_seed)) for i in intervals]
-        mean = _over_seeds([r["summary"]["relative_drop_mean"] for r in row["results"]])
+        cells = [format_rate(mean_present(d[i] for d in per_seed)) for i in intervals]
+        mean = over_seeds([r["summary"]["relative_drop_mean"] for r in row["results"]])
         lines.append(f"| {row['name']} | {len(per_seed)} | **{mean}** | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -132,11 +132,13 @@ def test_ablation_pages_from_fake_runs(tmp_path):
         ("baseline", 0.5, False),
         ("camvla", 0.75, True),
         ("camvla_dagger", 1.0, True),
-        ("baseline-train30", 0.25, False),
         ("camvla-train30", 0.5, True),
         ("camvla-rotonly", 0.25, True),
     ):
         write(lift / name / "eval" / "results.json", fake_results(name, lambda a, s=success: s, with_head=head))
+    for seed, success in ((0, 0.25), (1, 0.75)):  # a seeds=[0,1] run
+        res = fake_results("baseline-train30", lambda a, s=success: s, with_head=False)
+        write(lift / "baseline-train30" / f"seed{seed}" / "eval" / "results.json", res)
     for name, success in (("baseline", 0.25), ("camvla", 0.5)):
         write(
             bc / "Stack_Panda" / name / "eval" / "results.json",
@@ -176,7 +178,13 @@ def test_ablation_pages_from_fake_runs(tmp_path):
         in pages["variants.md"]
     )
     assert "Not run yet: camvla_star, camvla_ddagger." in pages["variants.md"]
-    assert "| 30 deg | camvla | 50.0% [29.9, 70.1] | 50.0% [33.6, 66.4] |" in pages["density.md"]
+    density = pages["density.md"]
+    assert "| 30 deg | camvla | 1 | 50.0% [29.9, 70.1] (10/20) | 50.0% [33.6, 66.4] (16/32) |" in density
+    assert "| 30 deg | baseline | 2 | 50.0% +- 35.4 [0.0, 100.0] | 50.0% +- 35.4 [0.0, 100.0] |" in density
+    # the paired tests: CamVLA vs baseline at 30 deg, seed 0 vs seed 0 (50% vs 25%: 5 vs 0 discordant
+    # of 20 seen episodes), and 15 vs 30 deg on the views neither trained on
+    assert "| camvla-train30 | baseline-train30 | seen | 20 | 5 | 0 | 50.0% | 25.0% | 0.062 | 1 |" in density
+    assert "| baseline | baseline-train30 | unseen |" in density
     assert (
         "Not run yet: camvla_dagger-train30, baseline-train45, camvla-train45, camvla_dagger-train45."
         in pages["density.md"]
