@@ -8,6 +8,7 @@ Usage:
         init=outputs/competence/Lift_Panda/baseline/seed0/train/policy.pt
     python experiments/ppo_finetune.py env=Lift init=none action_frame=base       # from-scratch PPO (actor=full)
     python experiments/ppo_finetune.py ... resume=true                             # continue a killed run
+    python experiments/ppo_finetune.py ... resume=true ppo.total_timesteps=200000  # extend a finished run
     python experiments/ppo_finetune.py ... debug=ppo_smoke                         # smoke run
 
 Writes ``<out_root>/<task>_<robot>/<name>/seed<k>/`` (name: ``<frame>_<actor>``, or
@@ -17,6 +18,11 @@ disjoint from the test placements, vs env steps), ``tb/``; ``eval_before/`` (the
 test grid: copied from the BC run's own evaluation when it used the same test episodes),
 ``eval_start_check/`` (the BC policy on the step-0 curve episodes: the fine-tuning's starting point
 must match it), ``eval_after/`` (the fine-tuned policy on the test grid), ``results.md``, ``run.json``.
+
+A finished run re-run with ``resume=true`` and a larger ``ppo.total_timesteps`` continues training
+from its checkpoint (constant learning rates: the same run as one started at the larger budget); its
+earlier test evaluation moves to ``eval_after_<env steps>/`` and stays in the report. Any other
+change of the PPO recipe on resume is an error.
 """
 
 import os
@@ -39,6 +45,38 @@ import defaults  # noqa: E402
 defaults.register()
 
 log = logging.getLogger(__name__)
+
+#: PPOConfig fields that may differ when a run is resumed (everything else is its recipe)
+RESUMABLE_CHANGES = ("total_timesteps", "resume", "progress_bar", "device")
+
+
+def extend_finished(run_dir: Path, pcfg) -> bool:
+    """True when ``run_dir`` is a finished run (``run.json`` and ``eval_after/``) still to be trained:
+    one that reached fewer env steps than ``pcfg.total_timesteps`` moves ``eval_after/`` to
+    ``eval_after_<steps>/`` and continues. Raises ValueError when the recipe differs from the run's."""
+    info_path, after = run_dir / "run.json", run_dir / "eval_after"
+    if not (info_path.is_file() and (after / "results.json").is_file()):
+        return True
+    info = json.loads(info_path.read_text())
+    before = info.get("ppo_config", {})
+    changed = sorted(
+        k for k, v in pcfg.__dict__.items() if k not in RESUMABLE_CHANGES and k in before and before[k] != v
+    )
+    if changed:
+        diff = ", ".join(f"{k}: {before[k]!r} -> {pcfg.__dict__[k]!r}" for k in changed)
+        raise ValueError(f"{run_dir} was trained with another PPO recipe ({diff}); use name=<other> for a new run")
+    if info["timesteps"] >= pcfg.total_timesteps:
+        return False
+    log.info(
+        "%s: extending %d -> %d env steps (eval_after_%d/ keeps the earlier test)",
+        run_dir,
+        info["timesteps"],
+        pcfg.total_timesteps,
+        info["timesteps"],
+    )
+    after.rename(run_dir / f"eval_after_{info['timesteps']}")
+    return True
+
 
 #: EvalConfig fields that must agree for the BC run's own test evaluation to stand in for eval_before
 SAME_TEST_EPISODES = ("views", "episodes", "seed", "placements", "hand_eye", "hand_eye_refresh", "horizon", "drift")
@@ -184,7 +222,7 @@ def main(cfg: DictConfig) -> dict:
         if not check.is_file() and pcfg.actor == "residual":
             check.parent.mkdir(parents=True, exist_ok=True)
             write_json(check, curve_eval(CamVLALite.load(init), None))  # BC itself on the step-0 curve episodes
-    if (run_dir / "run.json").is_file() and (run_dir / "eval_after" / "results.json").is_file():
+    if cfg.resume and not extend_finished(run_dir, pcfg):
         out = json.loads((run_dir / "run.json").read_text())
         log.info("%s is finished (%d env steps): re-reporting it", run_dir, out["timesteps"])
         out = {k: out[k] for k in ("checkpoint", "timesteps", "warmup_done", "train_seconds") if k in out}
@@ -201,6 +239,11 @@ def main(cfg: DictConfig) -> dict:
             instruction=instruction,
             train_azimuths=train_azimuths,
         )
+    earlier = {int(p.parent.name.removeprefix("eval_after_")): p for p in run_dir.glob("eval_after_*/results.json")}
+    for steps, path in sorted(earlier.items()):
+        res = json.loads(path.read_text())
+        res["policy"] = {**res["policy"], "label": f"{name} after {steps:,} env steps"}
+        results.append(res)
     results.append(after)
     table = format_table(results)
     (run_dir / "results.md").write_text(table + "\n")

@@ -68,6 +68,11 @@ def load_runs(root: Path) -> dict[str, dict[str, list[dict]]]:
             "seed": int(seed_dir.name.removeprefix("seed")),
             "before": _json(seed_dir / "eval_before" / "results.json"),
             "after": _json(seed_dir / "eval_after" / "results.json"),
+            # a run extended to a larger budget keeps its earlier test evaluations: eval_after_<steps>/
+            "budgets": {
+                int(p.parent.name.removeprefix("eval_after_")): _json(p)
+                for p in seed_dir.glob("eval_after_*/results.json")
+            },
             "start_check": _json(seed_dir / "eval_start_check" / "rows.json"),
             "curve": _csv(seed_dir / "eval_curve.csv"),
             "train_log": _csv(seed_dir / "train_log.csv"),
@@ -165,28 +170,43 @@ def before_after_table(runs: dict[str, list[dict]]) -> str:
     def both(entries, stage):
         return f"{_seeds_cell(entries, stage, 'success_seen')} / {_seeds_cell(entries, stage, 'success_unseen')}"
 
+    tests = []
     for name, entries in runs.items():
-        done = [e for e in entries if e["after"]]  # before vs after over the same (finished) seeds
-        running = len(entries) - len(done)
-        steps = [e["timesteps"] for e in done if e["timesteps"]]
-        minutes = [e["seconds"] / 60 for e in done if e["seconds"]]
-        rows.append(
-            [
-                name,
-                f"{len(done)}" + (f" (+{running} running)" if running else ""),
-                both(done, "before") if done else "n/a",
-                f"{_start_cell(entries, 'train_views')} / {_start_cell(entries, 'unseen_views')}",
-                both(done, "after") if done else "n/a",
-                f"{_failure_change(entries, 'success_seen')}, {_failure_change(entries, 'success_unseen')}",
-                f"{max(steps):,}" if steps else "running",
-                f"{np.mean(minutes):.0f} min" if minutes else "n/a",
-            ]
-        )
+        budgets = by_budget(entries)
+        running = len(entries) - sum(1 for e in entries if e["after"])
+        for i, (steps, done) in enumerate(budgets.items() or [(None, [])]):
+            label = name if len(budgets) < 2 else f"{name} @ {steps:,}"
+            minutes = [e["seconds"] / 60 for e in done if e["seconds"]]
+            last = i == len(budgets) - 1 or not budgets
+            rows.append(
+                [
+                    label,
+                    f"{len(done)}" + (f" (+{running} running)" if running and last else ""),
+                    both(done, "before") if done else "n/a",
+                    f"{_start_cell(entries, 'train_views')} / {_start_cell(entries, 'unseen_views')}",
+                    both(done, "after") if done else "n/a",
+                    f"{_failure_change(done, 'success_seen')}, {_failure_change(done, 'success_unseen')}",
+                    f"{steps:,}" if steps else "running",
+                    f"{np.mean(minutes):.0f} min" if minutes else "n/a",
+                ]
+            )
+            tests.append(f"- {label}: seen {_tests(done, True)}; unseen {_tests(done, False)}")
     lines = ablations._table(header, rows)
     lines += ["Paired tests, after vs before on identical test episodes (seed k's PPO vs seed k's BC):", ""]
-    for name, entries in runs.items():
-        lines.append(f"- {name}: seen {_tests(entries, True)}; unseen {_tests(entries, False)}")
-    return "\n".join(lines)
+    return "\n".join(lines + tests)
+
+
+def by_budget(entries: list[dict]) -> dict[int, list[dict]]:
+    """``{env steps: the seeds evaluated on the test grid after that many steps}`` (sorted), each seed
+    with ``after`` set to that evaluation: a run extended to a larger budget appears at each one
+    (its earlier ones without a wall time), so that a row never mixes budgets."""
+    out: dict[int, list[dict]] = defaultdict(list)
+    for e in entries:
+        for steps, results in e["budgets"].items():
+            out[steps].append({**e, "after": results, "timesteps": steps, "seconds": None})
+        if e["after"] and e["timesteps"]:
+            out[e["timesteps"]].append(e)
+    return {steps: sorted(out[steps], key=lambda e: e["seed"]) for steps in sorted(out)}
 
 
 def _curve_series(entries: list[dict], split: str):

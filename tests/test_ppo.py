@@ -255,3 +255,14 @@ def test_ppo_finetune_script_smoke_per_frame(bc_policies, tmp_path, frame):
     assert info["timesteps"] == 128 and "is finished" in done.stdout + done.stderr
     assert {"eval_before", "eval_after", "eval_start_check"} <= {p.name for p in run.iterdir()}
     assert "after PPO" in (run / "results.md").read_text()
+    if frame != "camera":
+        return
+    # a larger budget continues the finished run and keeps its 128-step test evaluation
+    done = subprocess.run([*command, "resume=true", "ppo.total_timesteps=192"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert json.loads((run / "run.json").read_text())["timesteps"] == 192
+    assert (run / "eval_after_128" / "results.json").is_file() and (run / "eval_after" / "results.json").is_file()
+    assert "after 128 env steps" in (run / "results.md").read_text()
+    # another recipe on resume is an error naming what changed
+    done = subprocess.run([*command, "resume=true", "ppo.learning_rate=0.0003"], capture_output=True, text=True)
+    assert done.returncode != 0 and "learning_rate: 0.0001 -> 0.0003" in done.stderr

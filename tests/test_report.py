@@ -89,6 +89,21 @@ def test_ppo_page_from_fake_runs(tmp_path):
         assert (tmp_path / png).stat().st_size > 5000
 
 
+def test_ppo_page_keeps_each_budget_of_an_extended_run_apart(tmp_path):
+    """Seed 0 extended 512 -> 1,024 env steps keeps its 512-step test evaluation: one row per budget,
+    never a row mixing seeds evaluated at different budgets."""
+    import report_ppo
+
+    fake_ppo_runs(tmp_path / "ppo")
+    seed0 = tmp_path / "ppo" / "Lift_Panda" / "camera_residual" / "seed0"
+    write(seed0 / "eval_after_512" / "results.json", fake_results("after", lambda a: 0.25, with_head=True))
+    rows = {line.split(" | ")[0]: line for line in report_ppo.page(tmp_path / "ppo", tmp_path).splitlines()}
+    early, final = rows["| camera_residual @ 512"], rows["| camera_residual @ 1,024"]
+    assert "| 1 | 50.0% [" in early and "| 25.0% [" in early and "50.0% -> 75.0% (1.50x)" in early
+    assert "| 2 | 50.0% +- 0.0" in final and "87.5% +- 17.7" in final and "| 512 | n/a |" in early
+    assert "| base_residual |" in rows["| base_residual"]  # a run with one budget keeps its plain name
+
+
 def test_report_from_fake_runs(tmp_path):
     bc, ppo = tmp_path / "bc", tmp_path / "ppo"
     write(
