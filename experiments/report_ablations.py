@@ -223,18 +223,22 @@ def density_page(bc: dict[str, Runs], out: Path, drop_table) -> str | None:
                 xs = [k for k, _ in got]
                 unseen = [100 * np.array([r["summary"]["success_unseen"] for r in rs]) for _, rs in got]
                 std = [u.std(ddof=1) if u.size > 1 else 0.0 for u in unseen]
-                axes[0].errorbar(xs, [u.mean() for u in unseen], yerr=std, fmt="o-", color=f"C{i}", capsize=3, label=v)
+                shifted = [x + (i - 1) * 0.6 for x in xs]  # side by side: the bars do not overlap
+                axes[0].errorbar(
+                    shifted, [u.mean() for u in unseen], yerr=std, fmt="o-", color=f"C{i}", capsize=3, label=v
+                )
                 err = [(k, competence.mean_present(r["summary"]["rot_err_deg"] for r in rs)) for k, rs in got]
                 err = [(k, e) for k, e in err if e is not None]
                 if err:
                     axes[1].plot(*zip(*err, strict=True), "o-", color=f"C{i}", label=v)
-            labels = ("success on unseen views (%, mean +- std over seeds)", "hand-eye rotation error (deg)")
+            labels = ("unseen-view success (%)", "hand-eye rotation error (deg)")
             for ax, label in zip(axes, labels, strict=True):
                 ax.set_xticks(INTERVALS)
                 ax.set_xlabel("training-view interval (deg)")
                 ax.set_ylabel(label)
 
-        plot = figure(out / f"density_{group}.png", 2, draw, f"{group}: fewer training views")
+        title = f"{group}: fewer training views (mean +- std over seeds)"
+        plot = figure(out / f"density_{group}.png", 2, draw, title)
         lines += [f"## {group}", "", HEAD_NOTE, "", *_table(header, rows), f"![density]({plot.name})", ""]
         pairs = [(_density_name("camvla", i), _density_name("baseline", i)) for i in INTERVALS]
         pairs += [(_density_name("camvla_dagger", i), _density_name("camvla", i)) for i in INTERVALS]
