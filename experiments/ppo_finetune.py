@@ -11,8 +11,9 @@ Usage:
     python experiments/ppo_finetune.py ... resume=true ppo.total_timesteps=200000  # extend a finished run
     python experiments/ppo_finetune.py ... debug=ppo_smoke                         # smoke run
 
-Writes ``<out_root>/<task>_<robot>/<name>/seed<k>/`` (name: ``<frame>_<actor>``, or
-``<frame>_scratch``): ``ppo.zip`` (SB3 checkpoint), ``train_log.csv``, ``learning_curve.csv``,
+Writes ``<out_root>/<task>_<robot>/<name>/seed<k>/`` (name: ``<frame>_<actor>``, ``<frame>_scratch``,
+or ``camera_baseresidual`` for ``ppo.residual_frame=base``): ``ppo.zip`` (SB3 checkpoint),
+``train_log.csv``, ``learning_curve.csv``,
 ``eval_curve.csv`` (deterministic success on training views and on unseen views, placements
 disjoint from the test placements, vs env steps), ``tb/``; ``eval_before/`` (the BC policy on the
 test grid: copied from the BC run's own evaluation when it used the same test episodes),
@@ -113,7 +114,10 @@ def main(cfg: DictConfig) -> dict:
     if init is None and ppo["actor"] == "residual":
         log.info("init=none: no BC policy to add a residual to; the whole network is the actor (actor=full)")
         ppo["actor"] = "full"
-    name = cfg.name or f"{cfg.action_frame}_{ppo['actor'] if init else 'scratch'}"
+    actor = ppo["actor"] if init else "scratch"
+    if actor == "residual" and cfg.action_frame == "camera" and ppo["residual_frame"] == "base":
+        actor = "baseresidual"  # the diagnostic (policies.residual): its own run
+    name = cfg.name or f"{cfg.action_frame}_{actor}"
     run_dir = Path(hydra.utils.to_absolute_path(cfg.out_root)) / f"{cfg.env.task}_{cfg.env.robot}" / name
     run_dir = run_dir / f"seed{cfg.seed}"
     if run_dir.exists() and not cfg.resume:

@@ -106,6 +106,7 @@ class PPOConfig:
     policy: dict[str, Any] | None = None  # architecture for init=None (a PolicyConfig dict)
     actor: str = "residual"  # residual (on the frozen BC policy, its chunks) or full (see the docstring)
     residual_scale: float = 0.1  # a = a_bc + scale * r, r in [-1, 1] (ResiP's 0.1)
+    residual_frame: str = "action"  # the BC action's frame, or "base" (a diagnostic: policies.residual)
     privileged_critic: bool = True  # residual: the critic also reads the object state
     action_frame: str = "camera"
     hand_eye: str = "predicted"  # camera frame: the BC head's rotation, or ground_truth
@@ -159,6 +160,14 @@ class PPOConfig:
             raise FileNotFoundError(f"PPOConfig.init={self.init!r}: no such BC checkpoint")
         if self.init is None and self.action_frame == "camera" and self.hand_eye == "predicted":
             raise ValueError("init=None has no trained geometric head: use hand_eye=ground_truth for camera actions")
+        if self.residual_frame not in ("action", "base"):
+            raise ValueError(f"PPOConfig.residual_frame must be 'action' or 'base', got {self.residual_frame!r}")
+        turned = self.residual_frame == "base" and self.action_frame == "camera"
+        if turned and (self.actor != "residual" or self.hand_eye != "predicted"):
+            raise ValueError(
+                "PPOConfig.residual_frame='base' turns a residual with the BC head's rotation: it needs "
+                f"actor='residual' and hand_eye='predicted', got actor={self.actor!r}, hand_eye={self.hand_eye!r}"
+            )
         if not (np.isfinite(self.residual_scale) and self.residual_scale > 0):
             raise ValueError(f"PPOConfig.residual_scale must be > 0, got {self.residual_scale}")
         for name in ("n_envs", "total_timesteps", "n_steps", "batch_size", "n_epochs"):
@@ -223,7 +232,9 @@ class _EnvFactory:
             env, ViewGrid.named(c.views), state_frame=self.train_frame, action_frame=c.action_frame, hand_eye=hand_eye
         )
         if residual:
-            env = ResidualEnv(env, bc, self.instruction, c.residual_scale, c.horizon, c.privileged_critic)
+            env = ResidualEnv(
+                env, bc, self.instruction, c.residual_scale, c.horizon, c.privileged_critic, c.residual_frame
+            )
         env = Monitor(env)
         env.reset(seed=c.seed * 1000 + self.rank)
         return env
@@ -460,7 +471,8 @@ def current_policy(cfg: PPOConfig, model, label: str):
     from policies.residual import ResidualPolicy
 
     if cfg.actor == "residual":
-        return ResidualPolicy(CamVLALite.load(cfg.init), model.policy, cfg.residual_scale, cfg.horizon, label)
+        bc = CamVLALite.load(cfg.init)
+        return ResidualPolicy(bc, model.policy, cfg.residual_scale, cfg.horizon, label, cfg.residual_frame)
     return _full_policy(model, cfg.init, cfg.policy, label)
 
 

@@ -8,6 +8,13 @@ chunk's ``n_action_steps`` actions. PPO learns a small per-step correction on to
 so before any update the deterministic actor *is* the BC policy, executed with its chunks (the
 form it is good at), and the exploration noise is ``scale * sigma`` in action units.
 
+The residual is in the BC action's frame (``residual_frame="action"``). For a camera-frame policy
+``residual_frame="base"`` reads ``r`` in the robot base frame instead: it is turned into the camera
+frame with the rotation the camera-frame wrapper composes that step with (the BC head's prediction),
+``a_c = a_bc + scale * [R^T r_pos, R^T r_rot, r_grip]``, so the executed base-frame action is
+``R a_bc + scale * r``: a diagnostic that separates what the camera frame does to the residual's
+learning from what it does to the BC policy underneath.
+
 The residual does not look at pixels again. Its observation (``obs["policy"]``) is what the BC pass
 already computed plus what changes every step:
 
@@ -45,6 +52,9 @@ from policies.sb3 import ActorCriticGroups
 
 __all__ = ["ResidualActorCritic", "ResidualEnv", "ResidualInputs", "ResidualPolicy", "residual_policy_kwargs"]
 
+#: the frames a residual can be read in: the BC action's own, or the robot base frame
+RESIDUAL_FRAMES = ("action", "base")
+
 #: observation keys, in the order the features extractor concatenates them (actor inputs first)
 POLICY_KEY, CRITIC_KEY = "policy", "critic"
 
@@ -62,15 +72,25 @@ class ResidualInputs:
     Args:
         bc: the frozen BC policy (its ``select_action`` runs the chunks).
         horizon: the episode length that ``t / horizon`` is measured against.
+        residual_frame: ``"action"`` or ``"base"`` (see the module docstring; :meth:`compose`).
     """
 
-    def __init__(self, bc: CamVLALite, horizon: int):
+    def __init__(self, bc: CamVLALite, horizon: int, residual_frame: str = "action"):
         if bc.encoder is None:
             raise ValueError(f"residual PPO fine-tunes image policies; {bc.config.variant!r} has no image encoder")
         if int(horizon) < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
-        self.bc, self.horizon = bc.eval(), int(horizon)
+        if residual_frame not in RESIDUAL_FRAMES:
+            raise ValueError(f"residual_frame must be one of {RESIDUAL_FRAMES}, got {residual_frame!r}")
         c = bc.config
+        # a camera-frame policy's base-frame residual needs the rotation the wrapper will use
+        self.rotate = residual_frame == "base" and c.action_frame == "camera"
+        if self.rotate and (not c.geometric_head or c.hand_eye != "predicted"):
+            raise ValueError(
+                "residual_frame='base' on a camera-frame policy turns the residual with the policy's own "
+                f"predicted hand-eye; {c.variant!r} executes with hand_eye={c.hand_eye!r}"
+            )
+        self.bc, self.horizon = bc.eval(), int(horizon)
         self.k = c.n_action_steps
         self.dim = c.hidden[-1] + ACTION_DIM + c.proprio_dim + self.k + 1
         self._stats = {
@@ -78,6 +98,7 @@ class ResidualInputs:
             for name in ("action", "proprio")
         }
         self.t = 0
+        self._obs: dict[str, np.ndarray] | None = None
 
     def reset(self, instruction: str) -> None:
         self.bc.reset(instruction)
@@ -90,6 +111,7 @@ class ResidualInputs:
 
     def step(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """The BC action (7,) for ``obs`` and the residual observation (``dim``,), float32."""
+        self._obs = obs
         action = self.bc.select_action(obs)
         features, position = self.bc.chunk_context()
         phase = np.zeros(self.k, np.float32)
@@ -107,6 +129,18 @@ class ResidualInputs:
         self.t += 1
         return action, vector
 
+    def compose(self, bc_action: np.ndarray, residual: np.ndarray, scale: float) -> np.ndarray:
+        """The executed action (float32, in the BC action's frame) for the last :meth:`step`:
+        ``bc_action + scale * clip(residual)``, the residual first turned from the base frame into the
+        camera frame with the predicted ``R_base_cam`` when ``residual_frame="base"``."""
+        r = scale * np.clip(np.asarray(residual, np.float64), -1.0, 1.0)
+        if self.rotate:
+            R = self.bc.predict_hand_eye(self._obs)  # the chunk's pass: what the wrapper composes with
+            r = np.concatenate([R.T @ r[:3], R.T @ r[3:6], r[6:]])
+        # not clipped to the action space: the BC action goes to the env as BC executes it (the
+        # camera-frame wrapper rotates, then the controller clips; clipping before would differ)
+        return (bc_action + r).astype(np.float32)
+
 
 class ResidualEnv(gym.Wrapper):
     """``env`` driven by a frozen BC policy plus the residual action (see the module docstring).
@@ -123,6 +157,7 @@ class ResidualEnv(gym.Wrapper):
         scale: the residual's reach: ``a = a_bc + scale * r`` with ``r`` in [-1, 1].
         horizon: the episode horizon (the residual observation's time feature).
         privileged_critic: add ``obs["critic"]``, the object state, for the critic.
+        residual_frame: the residual's frame (see the module docstring).
     """
 
     def __init__(
@@ -133,10 +168,11 @@ class ResidualEnv(gym.Wrapper):
         scale: float,
         horizon: int,
         privileged_critic: bool = True,
+        residual_frame: str = "action",
     ):
         super().__init__(env)
         self.scale = _check_scale(scale)
-        self.inputs = ResidualInputs(bc, horizon)
+        self.inputs = ResidualInputs(bc, horizon, residual_frame)
         self.instruction = instruction
         self.privileged_critic = bool(privileged_critic)
         spaces = {POLICY_KEY: gym.spaces.Box(-np.inf, np.inf, (self.inputs.dim,), np.float32)}
@@ -165,10 +201,7 @@ class ResidualEnv(gym.Wrapper):
         return self._observe(obs), info
 
     def step(self, residual):
-        # not clipped to the action space: the BC action goes to the env as BC executes it (the
-        # camera-frame wrapper rotates, then the controller clips; clipping before would differ)
-        residual = np.clip(np.asarray(residual, np.float32), -1.0, 1.0)
-        action = (self._bc_action + self.scale * residual).astype(np.float32)
+        action = self.inputs.compose(self._bc_action, residual, self.scale)
         if self._skip_render and not self.inputs.needs_image_next():
             self.env.unwrapped.reuse_images_next_step()  # the next observation's image goes unread
         obs, reward, terminated, truncated, info = self.env.step(action)
@@ -265,12 +298,20 @@ class ResidualPolicy:
     Args:
         bc: the BC policy (a copy is kept).
         actor: the :class:`ResidualActorCritic` (a frozen copy of its mean network is kept).
-        scale, horizon: as in training (:class:`ResidualEnv`).
+        scale, horizon, residual_frame: as in training (:class:`ResidualEnv`).
         label: the name in result tables.
     """
 
-    def __init__(self, bc: CamVLALite, actor: ResidualActorCritic, scale: float, horizon: int, label: str):
-        self.inputs = ResidualInputs(copy.deepcopy(bc).cpu(), horizon)
+    def __init__(
+        self,
+        bc: CamVLALite,
+        actor: ResidualActorCritic,
+        scale: float,
+        horizon: int,
+        label: str,
+        residual_frame: str = "action",
+    ):
+        self.inputs = ResidualInputs(copy.deepcopy(bc).cpu(), horizon, residual_frame)
         # the deterministic actor alone (the SB3 policy also holds its last distribution, whose
         # tensors after an update carry autograd history and cannot be copied)
         self.actor = copy.deepcopy(nn.Sequential(actor.mlp_extractor.policy_net, actor.action_net)).cpu().eval()
@@ -294,4 +335,4 @@ class ResidualPolicy:
         action, vector = self.inputs.step(obs)
         with torch.no_grad():
             residual = self.actor(torch.from_numpy(vector)[None])[0].numpy()
-        return (action + self.scale * np.clip(residual, -1.0, 1.0)).astype(np.float32)
+        return self.inputs.compose(action, residual, self.scale)

@@ -118,6 +118,49 @@ def test_residual_observation_and_scaled_clipped_action(bc):
     assert obs["policy"][-1] == pytest.approx(1 / 20)
 
 
+def test_a_base_frame_residual_is_turned_with_the_predicted_rotation(bc):
+    """residual_frame="base": the camera-frame action sent on is ``a_bc + 0.1 R^T r`` (position and
+    rotation; the gripper as is), R the head's rotation of the chunk's pass, so that the wrapper's
+    composition ``R a`` executes ``R a_bc + 0.1 r``; the evaluation object composes the same way."""
+    inner = ObjectEnv()
+    env = ResidualEnv(inner, copy.deepcopy(bc), INSTRUCTION, scale=0.1, horizon=20, residual_frame="base")
+    env.reset(seed=3)
+    actor = _actor(env)
+    with torch.no_grad():  # a residual that is not zero, the same in training and evaluation
+        actor.action_net.bias.uniform_(-1.0, 1.0)
+    policy, reference = ResidualPolicy(bc, actor, 0.1, 20, "base residual", "base"), ObjectEnv()
+    ref_obs, _ = reference.reset(seed=3)
+    policy.reset(INSTRUCTION)
+    r = actor.action_net.bias.detach().numpy()
+    for _ in range(5):  # several chunks of n_action_steps=2
+        R = env.inputs.bc.predict_hand_eye(inner.last)
+        _, _, _, _, info = env.step(r)
+        delta = inner.actions[-1] - info["bc_action"]
+        np.testing.assert_allclose(R @ delta[:3], 0.1 * r[:3], atol=1e-5)
+        np.testing.assert_allclose(R @ delta[3:6], 0.1 * r[3:6], atol=1e-5)
+        assert delta[6] == pytest.approx(0.1 * r[6], abs=1e-6)
+        assert np.abs(delta[:3] - 0.1 * r[:3]).max() > 1e-3  # the rotation is not the identity
+        np.testing.assert_allclose(policy.select_action(ref_obs), inner.actions[-1], atol=1e-5)
+        ref_obs, *_ = reference.step(inner.actions[-1])
+    dagger = CamVLALite(PolicyConfig.preset("camvla_dagger", **TINY))
+    with pytest.raises(ValueError, match="hand_eye='ground_truth'"):
+        ResidualInputs(dagger, 20, residual_frame="base")
+    with pytest.raises(ValueError, match="residual_frame must be one of"):
+        ResidualInputs(bc, 20, residual_frame="camera")
+
+
+def test_ppo_config_names_a_residual_frame_it_cannot_compose(tmp_path):
+    from policies.ppo import PPOConfig
+
+    init = tmp_path / "policy.pt"
+    init.write_bytes(b"")  # PPOConfig only checks that the file is there
+    with pytest.raises(ValueError, match="got 'camera'"):
+        PPOConfig(init=str(init), residual_frame="camera")
+    with pytest.raises(ValueError, match="hand_eye='ground_truth'"):
+        PPOConfig(init=str(init), residual_frame="base", hand_eye="ground_truth")
+    PPOConfig(init=str(init), residual_frame="base", action_frame="base", hand_eye="ground_truth")  # a no-op
+
+
 def test_parameter_groups_cover_the_policy_and_the_actor_starts_at_zero(bc):
     env = ResidualEnv(ObjectEnv(), copy.deepcopy(bc), INSTRUCTION, scale=0.1, horizon=20)
     actor = _actor(env)
