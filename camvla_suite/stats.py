@@ -31,7 +31,17 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Z95", "format_rate", "format_seeds", "mcnemar", "paired_comparison", "seed_summary", "wilson_interval"]
+__all__ = [
+    "Z95",
+    "format_rate",
+    "format_seeds",
+    "mcnemar",
+    "mean_difference",
+    "paired_comparison",
+    "paired_seeds",
+    "seed_summary",
+    "wilson_interval",
+]
 
 #: Two-sided 95% normal quantile.
 Z95 = 1.959963984540054
@@ -112,9 +122,25 @@ def paired_seeds(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]:
     for v in (a, b):
         if np.any(~np.isfinite(v)) or np.any((v < 0) | (v > 1)):
             raise ValueError(f"rates must be in [0, 1], got {v.tolist()}")
+    return mean_difference(a - b)
+
+
+def mean_difference(differences: Sequence[float]) -> dict[str, Any]:
+    """One-sample t-test of per-seed differences against 0 (any sign and size: e.g. the gain of one
+    fine-tuning minus another's, seed k against seed k): mean, std, 95% t-interval, two-sided p.
+
+    >>> r = mean_difference([0.1, 0.1, 0.0])
+    >>> round(r["mean"], 4), round(r["p_value"], 3)
+    (0.0667, 0.184)
+
+    Raises:
+        ValueError: fewer than 2 differences, or a non-finite one.
+    """
+    d = np.asarray(differences, dtype=np.float64)
+    if d.ndim != 1 or d.size < 2 or np.any(~np.isfinite(d)):
+        raise ValueError(f"mean_difference needs >= 2 finite differences, got {d.tolist()}")
     from scipy import stats
 
-    d = a - b
     mean, std = float(d.mean()), float(d.std(ddof=1))
     half = _t95(d.size - 1) * std / math.sqrt(d.size)
     p = 1.0 if std == 0 else float(2 * stats.t.sf(abs(mean) / (std / math.sqrt(d.size)), d.size - 1))

@@ -35,6 +35,7 @@ from camvla_suite.stats import (  # noqa: E402
     format_rate,
     format_seeds,
     mcnemar,
+    mean_difference,
     paired_comparison,
     paired_seeds,
     seed_summary,
@@ -42,6 +43,9 @@ from camvla_suite.stats import (  # noqa: E402
 )
 
 SPLITS = ("train_views", "unseen_views")
+#: runs whose gains (after - before on the test grid) are compared, seed k against seed k: the two
+#: action frames, and the residual read in the base frame against the camera frame's own
+GAIN_PAIRS = (("camera_residual", "base_residual"), ("camera_baseresidual", "camera_residual"))
 
 
 def _csv(path: Path) -> list[dict]:
@@ -196,6 +200,43 @@ def before_after_table(runs: dict[str, list[dict]]) -> str:
     return "\n".join(lines + tests)
 
 
+def gains_table(runs: dict[str, list[dict]]) -> str:
+    """For each pair of :data:`GAIN_PAIRS` present: the mean gain in success of each run and the
+    difference of gains over the seeds both finished at a budget both reached (one-sample t of
+    ``gain_A(k) - gain_B(k)``; a test of which fine-tuning improves more, not of which policy is better)."""
+    rows = []
+    for a, b in GAIN_PAIRS:
+        if a not in runs or b not in runs:
+            continue
+        budgets_a, budgets_b = by_budget(runs[a]), by_budget(runs[b])
+        for steps in sorted(set(budgets_a) & set(budgets_b)):
+            ea = {e["seed"]: e for e in budgets_a[steps]}
+            eb = {e["seed"]: e for e in budgets_b[steps]}
+            seeds = sorted(set(ea) & set(eb))
+            for key in ("success_seen", "success_unseen"):
+
+                def gain(e, key=key):
+                    return e["after"]["summary"][key] - e["before"]["summary"][key]
+
+                ga, gb = [gain(ea[k]) for k in seeds], [gain(eb[k]) for k in seeds]
+                test = "n/a"
+                if len(seeds) >= 2:
+                    t = mean_difference(np.subtract(ga, gb))
+                    lo, hi = (100 * x for x in t["ci95"])
+                    test = f"{100 * t['mean']:+.1f} [{lo:+.1f}, {hi:+.1f}] | {t['p_value']:.2g}"
+                else:
+                    test += " | n/a"
+                rows.append(
+                    [a, b, f"{steps:,}", key.removeprefix("success_"), len(seeds)]
+                    + [f"{100 * np.mean(ga):+.1f}", f"{100 * np.mean(gb):+.1f}", test]
+                )
+    if not rows:
+        return ""
+    header = ["A", "B", "env steps", "views", "seeds", "A's gain (points)", "B's gain (points)"]
+    header += ["A - B over seeds [95% t]", "p"]
+    return "\n".join(ablations._table(header, rows))
+
+
 def by_budget(entries: list[dict]) -> dict[int, list[dict]]:
     """``{env steps: the seeds evaluated on the test grid after that many steps}`` (sorted), each seed
     with ``after`` set to that evaluation: a run extended to a larger budget appears at each one
@@ -295,6 +336,9 @@ def page(root: Path, out: Path) -> str | None:
     ]
     for group, runs in groups.items():
         lines += [f"## {group}", "", before_after_table(runs), ""]
+        gains = gains_table(runs)
+        if gains:
+            lines += ["Which fine-tuning gains more (after - before, seed k against seed k):", "", gains]
         success = plot_success(runs, out / f"ppo_{group}_success.png")
         diagnostics = plot_diagnostics(runs, out / f"ppo_{group}_diagnostics.png")
         lines += [f"![success]({success.name})", "", f"![diagnostics]({diagnostics.name})", ""]

@@ -85,6 +85,8 @@ def test_ppo_page_from_fake_runs(tmp_path):
     base = next(line for line in page.splitlines() if line.startswith("| base_residual |"))
     assert "| 1 | 50.0% [" in base  # one seed: a Wilson interval over its episodes
     assert "- camera_residual: seen McNemar" in page and "t over seeds +37.5 points" in page
+    # the frames' gains, over the seeds both have (seed 0: +25 points each)
+    assert "| camera_residual | base_residual | 1,024 | seen | 1 | +25.0 | +25.0 | n/a | n/a |" in page
     for png in ("ppo_Lift_Panda_success.png", "ppo_Lift_Panda_diagnostics.png"):
         assert (tmp_path / png).stat().st_size > 5000
 
