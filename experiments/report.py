@@ -63,32 +63,49 @@ def run_identity(info: dict) -> str:
 _REFERENCE = None  # bc.yaml's defaults, composed once
 
 
+def _evaluations(root: Path) -> dict[tuple[Path, str | None], list[Path]]:
+    """``{(run folder, task of a multi-task run or None): [results.json of each finished seed]}``
+    (lowest seed first; a one-training run: its own). The layouts of ``bc.py``:
+    ``<group>/<run>/[seed<k>/]eval/results.json``, and for a multi-task run (group ``A+B_<robot>``)
+    ``<group>/<run>/[seed<k>/]eval/<task>/results.json``."""
+    found: dict[tuple[Path, str | None], list[tuple[int, Path]]] = defaultdict(list)
+    for path in root.glob("*/*/**/eval/**/results.json"):
+        parts = path.relative_to(root).parts
+        group, run, rest = parts[0], root / parts[0] / parts[1], parts[2:]
+        seed = -1
+        if rest[0].startswith("seed") and rest[0][4:].isdigit():
+            seed, rest = int(rest[0][4:]), rest[1:]
+        multi = "+" in group
+        if rest == ("eval", "results.json") and not multi:
+            found[(run, None)].append((seed, path))
+        elif multi and len(rest) == 3 and rest[0] == "eval":
+            found[(run, rest[1])].append((seed, path))
+    return {key: [p for _, p in sorted(paths)] for key, paths in sorted(found.items(), key=lambda kv: str(kv[0]))}
+
+
 def load_bc(root: Path) -> dict[str, list[dict]]:
     """task_robot -> results of every BC run (sorted: baseline first, then by name). A run is named
     by its ``run.json`` (:func:`run_identity`); the folder name only for a run without one. A
     ``seeds=[...]`` run enters the single-run pages with its lowest finished seed (labelled so), and
     carries every finished seed's results in ``_seeds`` (lowest first; a one-training run: itself)
-    for the pages that aggregate seeds (density; ``report_competence`` reads its own)."""
+    for the pages that aggregate seeds (density, tasks; ``report_competence`` reads its own). Each
+    task of a multi-task run enters that task's group as ``<name>-multitask``."""
     runs = defaultdict(list)
-    single = sorted(root.glob("*/*/eval/results.json"))
-    seeded = defaultdict(list)
-    for path in sorted(root.glob("*/*/seed*/eval/results.json"), key=lambda p: int(p.parent.parent.name[4:])):
-        seeded[path.parent.parent.parent].append(path)  # a run's finished seeds, lowest first
-    for paths, is_seed in [*(([p], False) for p in single), *((ps, True) for ps in seeded.values())]:
-        path = paths[0]
-        res = json.loads(path.read_text())
+    for (run_dir, task), paths in _evaluations(root).items():
+        res = json.loads(paths[0].read_text())
         res["_seeds"] = [res, *(json.loads(p.read_text()) for p in paths[1:])]
-        run_dir = path.parent.parent
-        info_path = run_dir / "run.json"
+        seed_dir = paths[0].parents[2] if task else paths[0].parents[1]  # the run folder or its seed<k>
+        is_seed = seed_dir != run_dir
+        info_path = seed_dir / "run.json"
         info = json.loads(info_path.read_text()) if info_path.is_file() else None
-        folder = run_dir.parent.name if is_seed else run_dir.name  # a seed's run: the folder above seed<k>
-        res["_run"] = run_identity(info) if info is not None else folder
-        res["_config"] = None if info is None else info["config"]
+        name = run_identity(info) if info is not None else run_dir.name
+        name = name.removesuffix(f"/{seed_dir.name}") if is_seed else name  # a seed's explicit name: <run>/seed<k>
         group = run_dir.parent.name
+        if task is not None:
+            name, group = f"{name}-multitask", f"{task}_{group.rsplit('_', 1)[-1]}"
+        res["_run"], res["_config"] = name, None if info is None else info["config"]
         if is_seed:
-            group = run_dir.parent.parent.name
-            res["_run"] = res["_run"].removesuffix(f"/{run_dir.name}")  # a seed's explicit name: <run>/seed<k>
-            res["policy"] = {**res["policy"], "label": f"{res['_run']} ({run_dir.name})"}
+            res["policy"] = {**res["policy"], "label": f"{name} ({seed_dir.name})"}
         runs[group].append(res)
     for group in runs.values():
         group.sort(key=lambda r: (r["_run"] != "baseline", r["_run"]))

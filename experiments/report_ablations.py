@@ -46,7 +46,7 @@ NOT_RUN = {
         "python experiments/bc.py -m ablation=density",
     ),
     "multitask.md": (
-        "Tasks (paper Table 1): mean success over unseen views",
+        "Tasks (paper Table 1): single- and multi-task policies, state bound, seen and unseen views",
         "python experiments/bc.py -m ablation=multitask",
     ),
     "noise.md": ("Robustness to hand-eye rotation noise", "python experiments/bc.py -m ablation=noise"),
@@ -267,29 +267,83 @@ def density_page(bc: dict[str, Runs], out: Path, drop_table) -> str | None:
 # ------------------------------------------------------------------------------------------------
 # Table 1: tasks
 # ------------------------------------------------------------------------------------------------
+#: paper Table 1's competence targets on a task's training views, before its comparison is read
+STATE_TARGET, CAMVLA_TARGET = 0.90, 0.70
+MULTI_COMMAND = "python experiments/bc.py tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare] policy=<variant>"
+STATE_COMMAND = 'python experiments/bc.py env=<task> policy=state train.steps=5000 "eval.views=[0]" eval.episodes=100'
+
+
+def _state_bound(runs: Runs) -> dict | None:
+    """The privileged-state run of a task group (``policy=state``, any evaluation views)."""
+    return next((r for name, r in sorted(runs.items()) if name.startswith("state")), None)
+
+
+def _seeds_of(r: dict | None) -> list[dict]:
+    return [] if r is None else r.get("_seeds", [r])
+
+
 def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
-    by_task = {g.split("_")[0]: runs for g, runs in bc.items() if "_" in g and "+" not in g}
+    """Paper Table 1: per task, the state bound, the single-task baseline and CamVLA on seen and unseen
+    views (over seeds), the multi-task policies, whether the competence targets are met, and the
+    paired tests (CamVLA vs baseline; multi- vs single-task) on identical episodes."""
+    by_task = {g.rsplit("_", 1)[0]: runs for g, runs in bc.items() if "_" in g and "+" not in g}
     if sum(t in by_task for t in TASKS) < 2:
         return None
-    rows, missing, series = [], [], {"baseline": [], "camvla": []}
+    columns = [("baseline", "success_seen"), ("baseline", "success_unseen"), ("camvla", "success_seen")]
+    columns += [("camvla", "success_unseen"), ("baseline-multitask", "success_unseen")]
+    columns += [("camvla-multitask", "success_unseen")]
+    rows, missing, tested = [], [], []
+    series = {v: [] for v in ("baseline", "camvla", "baseline-multitask", "camvla-multitask")}
     for task in TASKS:
         runs = by_task.get(task, {})
+        state = _state_bound(runs)
+        cells = [competence.rate_cell(_seeds_of(state), "success_seen") if state else "n/a"]
+        for variant, key in columns:
+            results = _seeds_of(runs.get(variant))
+            cells.append(competence.rate_cell(results, key) if results else "n/a")
         for v in series:
-            r = runs.get(v)
-            series[v].append(None if r is None else r["summary"]["success_unseen"])
-            if r is None:
+            results = _seeds_of(runs.get(v))
+            series[v].append(float(np.mean([r["summary"]["success_unseen"] for r in results])) if results else None)
+            if not results:
                 missing.append(f"{task}/{v}")
-        rows.append([task, *(format_rate(series[v][-1]) for v in series)])
-    means = [[x for x in series[v] if x is not None] for v in series]
-    rows.append(["**mean (tasks run)**", *(format_rate(np.mean(m)) if m else "n/a" for m in means)])
+            else:
+                tested.append({"name": f"{task}: {v}", "results": results})
+        if state is None:
+            missing.append(f"{task}/state")
+        state_ok = None if state is None else np.mean([r["summary"]["success_seen"] for r in _seeds_of(state)])
+        camvla = _seeds_of(runs.get("camvla"))
+        camvla_ok = np.mean([r["summary"]["success_seen"] for r in camvla]) if camvla else None
+        verdict = [
+            "n/a" if x is None else ("met" if x >= target else f"**not met** ({100 * x:.0f}%)")
+            for x, target in ((state_ok, STATE_TARGET), (camvla_ok, CAMVLA_TARGET))
+        ]
+        rows.append([task, max(len(_seeds_of(runs.get(v))) for v in series), *cells, " / ".join(verdict)])
+    means = [format_rate(np.mean(m)) if m else "n/a" for m in ([x for x in series[v] if x is not None] for v in series)]
+    # the mean over tasks of the unseen columns (the table's point): baseline, CamVLA, multi-task both
+    rows.append(["**mean (tasks run)**", "", "", "", means[0], "", means[1], means[2], means[3], ""])
 
     def draw(axes):
         _bars(axes[0], list(TASKS), series, "success on unseen views (%)")
 
-    plot = figure(out / "multitask.png", 1, draw, "baseline vs CamVLA per task (unseen views)", width=8)
+    plot = figure(out / "multitask.png", 1, draw, "single- and multi-task policies per task (unseen views)", width=8)
+    header = ["task", "seeds", "state bound", "baseline seen", "baseline unseen", "CamVLA seen", "CamVLA unseen"]
+    header += ["multi-task baseline unseen", "multi-task CamVLA unseen", "targets: state >= 90% / CamVLA seen >= 70%"]
     lines = [f"# {NOT_RUN['multitask.md'][0]}", ""]
-    lines += _table(["task", "baseline", "CamVLA"], rows) + [f"![tasks]({plot.name})", ""]
+    lines += [
+        "Single-task policies per task and one language-conditioned multi-task policy over the five, each on",
+        "its task's test grid. Cells over seeds: mean +- std [95% t-interval]; one seed: Wilson interval",
+        "(episodes pooled). The state bound reads the object state, no image (its evaluation views as run).",
+        "",
+    ]
+    lines += _table(header, rows) + [f"![tasks]({plot.name})", ""]
+    pairs = [(f"{t}: camvla", f"{t}: baseline") for t in TASKS]
+    pairs += [(f"{t}: {v}-multitask", f"{t}: {v}") for t in TASKS for v in ("baseline", "camvla")]
+    tests = competence.comparisons(tested, pairs)
+    if tests:
+        lines += ["Paired tests on identical episodes (seed k against seed k; exact McNemar):", "", tests, ""]
     lines += missing_note(missing, "python experiments/bc.py -m ablation=multitask")
+    if any(m.endswith("-multitask") for m in missing):
+        lines += [f"The multi-task rows: `{MULTI_COMMAND}`; the state bound: `{STATE_COMMAND}`.", ""]
     return "\n".join(lines)
 
 

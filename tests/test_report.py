@@ -161,6 +161,10 @@ def test_ablation_pages_from_fake_runs(tmp_path):
             bc / "Stack_Panda" / name / "eval" / "results.json",
             fake_results(name, lambda a, s=success: s, name != "baseline"),
         )
+    write(lift / "state-custom_views" / "eval" / "results.json", fake_results("state", lambda a: 1.0, False))
+    multi = bc / "Lift+Stack_Panda" / "camvla"  # one multi-task policy, evaluated per task
+    for task, success in (("Lift", 0.5), ("Stack", 0.25)):
+        write(multi / "seed0" / "eval" / task / "results.json", fake_results("camvla", lambda a, s=success: s, True))
     train45 = ViewGrid.train(45)
     for noise, success in ((0, 1.0), (10, 0.75), (20, 0.25)):
         name = f"camvla_dagger-noise{noise}-train45"
@@ -206,8 +210,15 @@ def test_ablation_pages_from_fake_runs(tmp_path):
         "Not run yet: camvla_dagger-train30, baseline-train45, camvla-train45, camvla_dagger-train45."
         in pages["density.md"]
     )
-    assert "| Lift | 50.0% | 75.0% |" in pages["multitask.md"] and "| Stack | 25.0% | 50.0% |" in pages["multitask.md"]
-    assert "| **mean (tasks run)** | 37.5% | 62.5% |" in pages["multitask.md"]
+    tasks = pages["multitask.md"]
+    # state bound, baseline seen / unseen, CamVLA seen / unseen, multi-task baseline / CamVLA unseen
+    lift_row = "| Lift | 1 | 100.0% [83.9, 100.0] (20/20) | 50.0% [29.9, 70.1] (10/20) | 50.0% [33.6, 66.4] (16/32) |"
+    assert lift_row in tasks
+    assert "| 75.0% [57.9, 86.7] (24/32) | n/a | 50.0% [33.6, 66.4] (16/32) | met / met |" in tasks
+    assert "| Stack | 1 | n/a |" in tasks and "| n/a / **not met** (50%) |" in tasks  # CamVLA 50% < 70%
+    assert "| **mean (tasks run)** |  |  |  | 37.5% |  | 62.5% | n/a | 37.5% |  |" in tasks
+    assert "| Lift: camvla-multitask | Lift: camvla | unseen | 32 | 0 | 8 |" in tasks
+    assert "Not run yet: Lift/baseline-multitask, " in tasks
     # noise: one row per level; the baseline's level on the same episodes (5 views x 4 seeds)
     assert "| 10 | 75.0% [53.1, 88.8] |\n" in pages["noise.md"]  # 20 rollouts per level, Wilson
     assert "baseline 50.0% [29.9, 70.1], camvla 75.0% [53.1, 88.8]" in pages["noise.md"]
