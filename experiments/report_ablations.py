@@ -423,22 +423,23 @@ def pose_features_page(bc: dict[str, Runs], out: Path) -> str | None:
         found = True
         rows = []
         for r in have:
-            name, s = r["_run"], r["summary"]
+            seeds = _seeds_of(r)
             p = _policy_options(r)
             rows.append(
                 [
-                    name,
+                    r["_run"],
                     "rotation only" if p["geo_rotation_only"] else "6-DoF",
                     p["geo_features"],
                     "yes" if p["geo_detach"] else "no",
-                    format_rate(s["success_seen"]),
-                    format_rate(s["success_unseen"]),
-                    num(s["rot_err_deg"]),
-                    num(s["trans_err_cm"]),
+                    len(seeds),
+                    competence.rate_cell(seeds, "success_seen"),
+                    competence.rate_cell(seeds, "success_unseen"),
+                    num(competence.mean_present(x["summary"]["rot_err_deg"] for x in seeds)),
+                    num(competence.mean_present(x["summary"]["trans_err_cm"] for x in seeds)),
                 ]
             )
-        header = ["run", "pose", "features", "detach", "success seen", "success unseen", "rot err (deg)"]
-        header.append("trans err (cm)")
+        header = ["run", "pose", "features", "detach", "seeds", "success seen", "success unseen"]
+        header += ["rot err (deg)", "trans err (cm)"]
         names = [r["_run"] for r in have]
 
         def draw(axes, have=have, names=names):
@@ -449,6 +450,10 @@ def pose_features_page(bc: dict[str, Runs], out: Path) -> str | None:
 
         plot = figure(out / f"pose_features_{group}.png", 2, draw, f"{group}: geometric-head ablations", 6)
         lines += [f"## {group}", "", *_table(header, rows), f"![head ablations]({plot.name})", ""]
+        seeded = [{"name": r["_run"], "results": _seeds_of(r)} for r in have]
+        tests = competence.comparisons(seeded, [(n, "camvla") for n in HEAD_VARIANTS[1:]])
+        if tests:
+            lines += ["Against CamVLA (6-DoF, encoder features, no detach), on identical episodes:", "", tests, ""]
         missing = [n for n in HEAD_VARIANTS if n not in runs]
         lines += missing_note([n for n in missing if "rotonly" in n], "python experiments/bc.py -m ablation=pose")
         lines += missing_note(

@@ -222,7 +222,9 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     # noise: one row per level; the baseline's level on the same episodes (5 views x 4 seeds)
     assert "| 10 | 75.0% [53.1, 88.8] |\n" in pages["noise.md"]  # 20 rollouts per level, Wilson
     assert "baseline 50.0% [29.9, 70.1], camvla 75.0% [53.1, 88.8]" in pages["noise.md"]
-    assert "| camvla-rotonly | rotation only | encoder | no | 25.0% |" in pages["pose_features.md"]
+    head = pages["pose_features.md"]
+    assert "| camvla-rotonly | rotation only | encoder | no | 1 | 25.0% [11.2, 46.9] (5/20) |" in head
+    assert "| camvla-rotonly | camvla | seen | 20 | 0 | 10 |" in head  # 25% vs 75%, paired
     assert "| camvla | 75.0% | 75.0% | 25.0% | 25.0% |" in pages["drift.md"]
     assert "| camvla | 75.0% | 50.0% (3.0 deg) | n/a |" in pages["off_orbit.md"]
     for png in out.glob("*.png"):
