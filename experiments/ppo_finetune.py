@@ -185,7 +185,7 @@ def main(cfg: DictConfig) -> dict:
                     episodes=int(cfg.curve.episodes),
                     seed=int(cfg.curve.seed),
                     placements="distinct",
-                    workers=1,
+                    workers=int(cfg.curve.workers),
                     videos=0,
                     progress=False,
                     out_dir=None if out is None else out / split,

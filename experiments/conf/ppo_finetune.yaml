@@ -30,6 +30,7 @@ curve:                  # deterministic rollouts every ppo.eval_every env steps
   episodes: 4           # per view, each on its own placement (seed + i * episodes + j)
   unseen_views: 12      # test-grid views between the training views, evenly sub-sampled
   seed: 3000000         # disjoint from the demos', the test's (eval.seed) and the BC selection's
+  workers: 2            # rollout processes (PPO's env workers wait meanwhile); results do not depend on it
 
 hydra:
   run:
