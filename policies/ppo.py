@@ -26,8 +26,11 @@ PPO itself (:class:`FineTunePPO`, SB3's PPO with two additions):
   bit-identical; the first rollout on which it predicts the returns is the first actor update
   (``critic_warmup_max_steps`` caps the warm-up, logged if reached);
 - rewards: success only (``reward_shaping=False``, 1 at success, episodes end there) or robosuite's
-  dense reward, normalised by a running return std (``normalize_reward``); advantages normalised
-  per minibatch (SB3).
+  dense reward (at most 1 per step) with an absorbing success: the episode still ends at success, and
+  that step is paid what staying successful to the horizon would have earned,
+  ``sum_{k=0}^{H-t-1} gamma^k`` (:class:`AbsorbingSuccess`; without it, ending the episode forfeits
+  the dense reward of the remaining steps, so grasping without lifting out-earns success). Rewards
+  are normalised by a running return std (``normalize_reward``); advantages per minibatch (SB3).
 
 Outputs in ``out_dir``: ``ppo.zip`` (+ ``vecnormalize.pkl``) every ``checkpoint_every`` env steps,
 written atomically (``resume=True`` continues from them with the step counter kept);
@@ -49,6 +52,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3 import PPO
@@ -57,7 +61,7 @@ from torch.nn import functional as F
 
 from wrappers.hand_eye import HAND_EYE_SOURCES
 
-__all__ = ["FineTunePPO", "PPOConfig", "finetune", "finetuned_policy", "make_env_fn"]
+__all__ = ["AbsorbingSuccess", "FineTunePPO", "PPOConfig", "finetune", "finetuned_policy", "make_env_fn"]
 
 log = logging.getLogger(__name__)
 
@@ -191,6 +195,33 @@ class PPOConfig:
 # ----------------------------------------------------------------------------------------------
 # Envs (built inside SubprocVecEnv workers: everything here must pickle)
 # ----------------------------------------------------------------------------------------------
+class AbsorbingSuccess(gym.Wrapper):
+    """Dense reward with success as an absorbing state: a step that ends the episode in success is
+    paid ``max_reward * sum_{k=0}^{H-t-1} gamma^k``, the discounted reward of staying successful to
+    the horizon ``H`` (t = steps taken, that one included), so reaching success sooner is always worth more."""
+
+    def __init__(self, env: gym.Env, gamma: float, horizon: int, max_reward: float = 1.0):
+        super().__init__(env)
+        if not 0 < gamma <= 1:
+            raise ValueError(f"gamma must be in (0, 1], got {gamma}")
+        self.gamma, self.horizon, self.max_reward = float(gamma), int(horizon), float(max_reward)
+        self.t = 0
+
+    def reset(self, **kwargs):
+        self.t = 0
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.t += 1
+        if terminated and info.get("is_success"):
+            remaining = max(self.horizon - self.t, 0) + 1  # this step and those it would have stayed
+            reward = self.max_reward * (
+                remaining if self.gamma == 1 else (1 - self.gamma**remaining) / (1 - self.gamma)
+            )
+        return obs, reward, terminated, truncated, info
+
+
 class _EnvFactory:
     def __init__(self, cfg: PPOConfig, rank: int, instruction: str, train_frame: str):
         self.cfg, self.rank, self.instruction, self.train_frame = cfg, rank, instruction, train_frame
@@ -231,6 +262,8 @@ class _EnvFactory:
         env = camera_stack(
             env, ViewGrid.named(c.views), state_frame=self.train_frame, action_frame=c.action_frame, hand_eye=hand_eye
         )
+        if c.reward_shaping:  # robosuite's dense reward, at most 1 per step (reward_scale 1)
+            env = AbsorbingSuccess(env, c.gamma, c.horizon)
         if residual:
             env = ResidualEnv(
                 env, bc, self.instruction, c.residual_scale, c.horizon, c.privileged_critic, c.residual_frame

@@ -253,3 +253,55 @@ def test_the_actor_moves_once_the_critic_explains_the_returns(bc, tmp_path):
     solo = copy.deepcopy(bc)
     solo.reset(INSTRUCTION)
     np.testing.assert_allclose(policy.select_action(obs), solo.select_action(obs) + 0.1 * expected, atol=1e-6)
+
+
+class _DenseEnv(gym.Env):
+    """Dense reward 0.5 per step; succeeds (and terminates) at step ``succeed_at``, or never."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def __init__(self, succeed_at: int | None, horizon: int = 10):
+        self.succeed_at, self.horizon = succeed_at, horizon
+
+    def reset(self, *, seed=None, options=None):
+        self.t = 0
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        success = self.t == self.succeed_at
+        return (
+            np.zeros(1, np.float32),
+            1.0 if success else 0.5,
+            success,
+            self.t >= self.horizon,
+            {"is_success": success},
+        )
+
+
+def _discounted_return(env, gamma: float) -> float:
+    env.reset()
+    total, k, done = 0.0, 0, False
+    while not done:
+        _, reward, terminated, truncated, _ = env.step(np.zeros(1, np.float32))
+        total, k, done = total + gamma**k * reward, k + 1, terminated or truncated
+    return total
+
+
+def test_absorbing_success_pays_the_rest_of_the_horizon_so_success_beats_lingering():
+    from policies.ppo import AbsorbingSuccess
+
+    gamma, horizon = 0.9, 10
+    env = AbsorbingSuccess(_DenseEnv(succeed_at=4, horizon=horizon), gamma, horizon)
+    env.reset()
+    rewards = [env.step(np.zeros(1, np.float32))[1] for _ in range(4)]
+    assert rewards[:3] == [0.5, 0.5, 0.5]
+    assert rewards[3] == pytest.approx(sum(gamma**k for k in range(7)))  # steps 4..10 at 1 each
+    # success sooner earns more than later, and more than collecting the dense reward to the end
+    returns = [_discounted_return(AbsorbingSuccess(_DenseEnv(t), gamma, horizon), gamma) for t in (3, 6, None)]
+    assert returns[0] > returns[1] > returns[2]
+    # without it, ending at success forfeits the dense reward and lingering wins: the reason for the wrapper
+    assert _discounted_return(_DenseEnv(3), gamma) < _discounted_return(_DenseEnv(None), gamma)
+    with pytest.raises(ValueError, match="gamma must be in"):
+        AbsorbingSuccess(_DenseEnv(3), 0.0, horizon)
