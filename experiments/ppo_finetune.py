@@ -18,11 +18,14 @@ or ``camera_baseresidual`` for ``ppo.residual_frame=base``): ``ppo.zip`` (SB3 ch
 disjoint from the test placements, vs env steps), ``tb/``; ``eval_before/`` (the BC policy on the
 test grid: copied from the BC run's own evaluation when it used the same test episodes),
 ``eval_start_check/`` (the BC policy on the step-0 curve episodes: the fine-tuning's starting point
-must match it), ``eval_after/`` (the fine-tuned policy on the test grid), ``results.md``, ``run.json``.
+must match it), ``eval_after/`` (the fine-tuned policy on the test grid), ``eval_select/{bc,after}/``
+(BC and the fine-tuned policy on the training views only, ``select.episodes`` placements each, disjoint
+from every other set: where recipes are compared), ``results.md``, ``run.json``.
 
 A finished run re-run with ``resume=true`` and a larger ``ppo.total_timesteps`` continues training
 from its checkpoint (constant learning rates: the same run as one started at the larger budget); its
-earlier test evaluation moves to ``eval_after_<env steps>/`` and stays in the report. Any other
+earlier evaluations move to ``eval_after_<env steps>/`` and ``eval_select_<env steps>/`` and stay in
+the report. Any other
 change of the PPO recipe on resume is an error.
 """
 
@@ -68,14 +71,18 @@ def extend_finished(run_dir: Path, pcfg) -> bool:
         raise ValueError(f"{run_dir} was trained with another PPO recipe ({diff}); use name=<other> for a new run")
     if info["timesteps"] >= pcfg.total_timesteps:
         return False
+    steps = info["timesteps"]
     log.info(
-        "%s: extending %d -> %d env steps (eval_after_%d/ keeps the earlier test)",
+        "%s: extending %d -> %d env steps (eval_*_%d/ keep the earlier ones)",
         run_dir,
-        info["timesteps"],
+        steps,
         pcfg.total_timesteps,
-        info["timesteps"],
+        steps,
     )
-    after.rename(run_dir / f"eval_after_{info['timesteps']}")
+    after.rename(run_dir / f"eval_after_{steps}")
+    if (run_dir / "eval_select" / "after").is_dir():
+        (run_dir / f"eval_select_{steps}").mkdir(exist_ok=True)
+        (run_dir / "eval_select" / "after").rename(run_dir / f"eval_select_{steps}" / "after")
     return True
 
 
@@ -173,6 +180,15 @@ def main(cfg: DictConfig) -> dict:
     stride = max(1, len(unseen) // int(cfg.curve.unseen_views))
     curve_views = {"train_views": train_azimuths, "unseen_views": unseen[::stride][: int(cfg.curve.unseen_views)]}
 
+    def select_eval(policy, out: Path) -> dict:
+        """``policy`` on the training views, ``select.episodes`` distinct placements each (kept in ``out``)."""
+        if (out / "results.json").is_file():
+            return json.loads((out / "results.json").read_text())
+        options = {"episodes": int(cfg.select.episodes), "seed": int(cfg.select.seed), "placements": "distinct"}
+        options.update(workers=int(cfg.eval.workers), videos=0, progress=False, out_dir=out, **hand_eye_eval)
+        config = EvalConfig(views=train_azimuths, seen_azimuths=train_azimuths, **options)
+        return evaluate(policy, spec, config, instruction=instruction, train_azimuths=train_azimuths)
+
     def curve_eval(policy, out: Path | None) -> list[dict]:
         rows = []
         for split, views in curve_views.items():
@@ -249,6 +265,9 @@ def main(cfg: DictConfig) -> dict:
         res["policy"] = {**res["policy"], "label": f"{name} after {steps:,} env steps"}
         results.append(res)
     results.append(after)
+    if init is not None:  # recipes are compared here: BC and the fine-tuned policy on training views only
+        select_eval(init, run_dir / "eval_select" / "bc")
+        select_eval(finetuned_policy(pcfg, f"{name} after PPO"), run_dir / "eval_select" / "after")
     table = format_table(results)
     (run_dir / "results.md").write_text(table + "\n")
     write_json(

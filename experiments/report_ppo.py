@@ -77,6 +77,13 @@ def load_runs(root: Path) -> dict[str, dict[str, list[dict]]]:
                 int(p.parent.name.removeprefix("eval_after_")): _json(p)
                 for p in seed_dir.glob("eval_after_*/results.json")
             },
+            # the training-view selection set (eval_select/): BC, and the fine-tuned policy per budget
+            "select_bc": _json(seed_dir / "eval_select" / "bc" / "results.json"),
+            "select_after": _json(seed_dir / "eval_select" / "after" / "results.json"),
+            "select_budgets": {
+                int(p.parent.parent.name.removeprefix("eval_select_")): _json(p)
+                for p in seed_dir.glob("eval_select_*/after/results.json")
+            },
             "start_check": _json(seed_dir / "eval_start_check" / "rows.json"),
             "curve": _csv(seed_dir / "eval_curve.csv"),
             "train_log": _csv(seed_dir / "train_log.csv"),
@@ -128,6 +135,19 @@ def _start_cell(entries: list[dict], split: str) -> str:
     return f"{format_rate(k0 / n0, n0)} (BC: {k0 if (k0, n0) == (kb, nb) else kb}/{nb})"
 
 
+def _select_cell(entries: list[dict]) -> str:
+    """BC -> fine-tuned on the training-view selection set, episodes pooled over the seeds that have both."""
+    have = [e for e in entries if e.get("select_bc") and e.get("select_after")]
+    if not have:
+        return "n/a"
+    counts = []
+    for stage in ("select_bc", "select_after"):
+        episodes = [ep for e in have for ep in e[stage]["episodes"]]
+        counts.append((sum(bool(ep["success"]) for ep in episodes), len(episodes)))
+    (kb, n), (ka, _) = counts
+    return f"{100 * kb / n:.1f}% -> {format_rate(ka / n, n)} ({kb} -> {ka} of {n})"
+
+
 def _failure_change(entries: list[dict], key: str) -> str:
     done = [e for e in entries if e["before"] and e["after"]]
     if not done:
@@ -166,6 +186,7 @@ def before_after_table(runs: dict[str, list[dict]]) -> str:
         "start: step 0 (curve episodes) train views / unseen views",
         "after PPO (test grid) seen / unseen",
         "failure rate seen, unseen",
+        "training-view selection set: BC -> after",
         "env steps",
         "PPO wall time / seed",
     ]
@@ -190,6 +211,7 @@ def before_after_table(runs: dict[str, list[dict]]) -> str:
                     f"{_start_cell(entries, 'train_views')} / {_start_cell(entries, 'unseen_views')}",
                     both(done, "after") if done else "n/a",
                     f"{_failure_change(done, 'success_seen')}, {_failure_change(done, 'success_unseen')}",
+                    _select_cell(done),
                     f"{steps:,}" if steps else "running",
                     f"{np.mean(minutes):.0f} min" if minutes else "n/a",
                 ]
@@ -244,7 +266,8 @@ def by_budget(entries: list[dict]) -> dict[int, list[dict]]:
     out: dict[int, list[dict]] = defaultdict(list)
     for e in entries:
         for steps, results in e["budgets"].items():
-            out[steps].append({**e, "after": results, "timesteps": steps, "seconds": None})
+            select = e["select_budgets"].get(steps)
+            out[steps].append({**e, "after": results, "select_after": select, "timesteps": steps, "seconds": None})
         if e["after"] and e["timesteps"]:
             out[e["timesteps"]].append(e)
     return {steps: sorted(out[steps], key=lambda e: e["seed"]) for steps in sorted(out)}
@@ -330,8 +353,10 @@ def page(root: Path, out: Path) -> str | None:
         "and is warmed up until it explains > 0.5 of the return variance on a fresh rollout; success-only reward.",
         "Before / after: the test grid (37 views x 20 placements, the BC runs' own test episodes). Start: the",
         "step-0 policy on the curve episodes (training views and 12 unseen views, 4 placements each, disjoint",
-        "from the test placements), next to BC itself on the same episodes. Cells over seeds: mean +- std",
-        "[95% t-interval]; one seed: Wilson interval.",
+        "from the test placements), next to BC itself on the same episodes. Selection set: the training views",
+        "only, 20 placements each (seed 3,100,000 on), BC and the fine-tuned policy, episodes pooled over seeds:",
+        "recipes are compared there, never on the test grid. Cells over seeds: mean +- std [95% t-interval];",
+        "one seed: Wilson interval.",
         "",
     ]
     for group, runs in groups.items():

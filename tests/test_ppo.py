@@ -253,7 +253,10 @@ def test_ppo_finetune_script_smoke_per_frame(bc_policies, tmp_path, frame):
     run = tmp_path / "Lift_Panda" / f"{frame}_residual" / "seed0"
     info = json.loads((run / "run.json").read_text())
     assert info["timesteps"] == 128 and "is finished" in done.stdout + done.stderr
-    assert {"eval_before", "eval_after", "eval_start_check"} <= {p.name for p in run.iterdir()}
+    assert {"eval_before", "eval_after", "eval_start_check", "eval_select"} <= {p.name for p in run.iterdir()}
+    for who in ("bc", "after"):  # the training views only (views 0 and 45 of train45), 1 placement each
+        select = json.loads((run / "eval_select" / who / "results.json").read_text())
+        assert sorted({e["azimuth_deg"] for e in select["episodes"]}) == [-90.0, -45.0, 0.0, 45.0, 90.0]
     assert "after PPO" in (run / "results.md").read_text()
     if frame != "camera":
         return
@@ -262,6 +265,8 @@ def test_ppo_finetune_script_smoke_per_frame(bc_policies, tmp_path, frame):
     assert done.returncode == 0, done.stderr[-3000:]
     assert json.loads((run / "run.json").read_text())["timesteps"] == 192
     assert (run / "eval_after_128" / "results.json").is_file() and (run / "eval_after" / "results.json").is_file()
+    assert (run / "eval_select_128" / "after" / "results.json").is_file()
+    assert (run / "eval_select" / "after" / "results.json").is_file()
     assert "after 128 env steps" in (run / "results.md").read_text()
     # another recipe on resume is an error naming what changed
     done = subprocess.run([*command, "resume=true", "ppo.learning_rate=0.0003"], capture_output=True, text=True)

@@ -67,6 +67,9 @@ def fake_ppo_runs(root: Path) -> None:
                 "clip_fraction,entropy_loss,std\n512,warmup,0.1,0.1,1.0,,,,,\n1024,ppo,0.7,0.7,0.5,0.0,0.01,0.1,-3,0.3\n"
             )
             write(run / "run.json", {"train_seconds": 600.0, "timesteps": 1024, "ppo_config": {}})
+            if head:  # the training-view selection set: BC 50%, after 75% (10 of 20 -> 15 of 20 per seed)
+                for who, rate in (("bc", 0.5), ("after", 0.75)):
+                    write(run / "eval_select" / who / "results.json", fake_results(who, lambda a, r=rate: r, True))
 
 
 SPLITS = ("train_views", "unseen_views")
@@ -82,6 +85,7 @@ def test_ppo_page_from_fake_runs(tmp_path):
     assert "| 2 | 50.0% +- 0.0 [50.0, 50.0] / 50.0% +- 0.0 [50.0, 50.0] |" in row
     assert "50.0% [29.9, 70.1] (BC: 10/20)" in row
     assert "87.5% +- 17.7" in row and "50.0% -> 12.5% (0.25x)" in row and "| 1,024 | 10 min |" in row
+    assert "| 50.0% -> 75.0% [65.9, 82.3] (52 -> 78 of 104) |" in row  # 2 seeds x 13 views x 4 placements
     base = next(line for line in page.splitlines() if line.startswith("| base_residual |"))
     assert "| 1 | 50.0% [" in base  # one seed: a Wilson interval over its episodes
     assert "- camera_residual: seen McNemar" in page and "t over seeds +37.5 points" in page

@@ -31,6 +31,9 @@ curve:                  # deterministic rollouts every ppo.eval_every env steps
   unseen_views: 12      # test-grid views between the training views, evenly sub-sampled
   seed: 3000000         # disjoint from the demos', the test's (eval.seed) and the BC selection's
   workers: 2            # rollout processes (PPO's env workers wait meanwhile); results do not depend on it
+select:                 # training views only, to compare recipes without the test grid (eval_select/)
+  episodes: 20          # per training view, each on its own placement: BC and the fine-tuned policy
+  seed: 3100000         # disjoint from the curve's (3,000,000 + <100), the test's and the BC selection's
 
 hydra:
   run:
