@@ -83,6 +83,14 @@ def _evaluations(root: Path) -> dict[tuple[Path, str | None], list[Path]]:
     return {key: [p for _, p in sorted(paths)] for key, paths in sorted(found.items(), key=lambda kv: str(kv[0]))}
 
 
+def _wall_seconds(run_json: Path) -> float | None:
+    """A training's wall time (data, training with selection, evaluation: ``run.json``'s ``stages_s``)."""
+    if not run_json.is_file():
+        return None
+    stages = json.loads(run_json.read_text()).get("stages_s")
+    return float(sum(stages.values())) if stages else None
+
+
 def load_bc(root: Path) -> dict[str, list[dict]]:
     """task_robot -> results of every BC run (sorted: baseline first, then by name). A run is named
     by its ``run.json`` (:func:`run_identity`); the folder name only for a run without one. A
@@ -94,6 +102,9 @@ def load_bc(root: Path) -> dict[str, list[dict]]:
     for (run_dir, task), paths in _evaluations(root).items():
         res = json.loads(paths[0].read_text())
         res["_seeds"] = [res, *(json.loads(p.read_text()) for p in paths[1:])]
+        for seed_res, path in zip(res["_seeds"], paths, strict=True):  # each training's folder and wall time
+            seed_res["_dir"] = str(path.parents[2] if task else path.parents[1])
+            seed_res["_wall_s"] = _wall_seconds(Path(seed_res["_dir"]) / "run.json")
         seed_dir = paths[0].parents[2] if task else paths[0].parents[1]  # the run folder or its seed<k>
         is_seed = seed_dir != run_dir
         info_path = seed_dir / "run.json"

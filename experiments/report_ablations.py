@@ -93,6 +93,20 @@ def mean_success(results: dict) -> float:
     return float(np.mean([e["success"] for e in results["episodes"]]))
 
 
+def compute_note(runs: Iterable[dict]) -> list[str]:
+    """How long the finished runs behind a table took on this machine: the sum of their wall times
+    (a multi-task training counted once), and how many had none recorded."""
+    walls = {r["_dir"]: r.get("_wall_s") for run in runs for r in run.get("_seeds", [run]) if "_dir" in r}
+    known = [w for w in walls.values() if w is not None]
+    if not known:
+        return []
+    unknown = len(walls) - len(known)
+    note = f"Compute: {len(known)} run{'s' * (len(known) != 1)} (one per training seed; an evaluation-only run on another's weights"
+    note += f" counts its evaluation), {sum(known) / 3600:.1f} h of wall time on the 2-core CPU (data, training"
+    note += " with checkpoint selection, evaluation" + (f"; {unknown} runs without a record)." if unknown else ").")
+    return [note, ""]
+
+
 def missing_note(missing: Iterable[str], command: str) -> list[str]:
     missing = list(missing)
     if not missing:
@@ -260,6 +274,7 @@ def density_page(bc: dict[str, Runs], out: Path, drop_table) -> str | None:
             have = [runs[_density_name(v, interval)] for v in DENSITY_VARIANTS if _density_name(v, interval) in runs]
             if have:
                 lines += [f"### Relative drop per {interval}-deg interval (lowest seed)", "", drop_table(have), ""]
+        lines += compute_note(runs[n] for n in (r["name"] for r in seeded))
         lines += missing_note(missing, "python experiments/bc.py -m ablation=density")
     return "\n".join(lines) if found else None
 
@@ -341,6 +356,9 @@ def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
     tests = competence.comparisons(tested, pairs)
     if tests:
         lines += ["Paired tests on identical episodes (seed k against seed k; exact McNemar):", "", tests, ""]
+    used = [by_task[t][v] for t in TASKS for v in (*series, "state") if v in by_task.get(t, {})]
+    used += [s for t in TASKS for s in [_state_bound(by_task.get(t, {}))] if s is not None]
+    lines += compute_note(used)
     lines += missing_note(missing, "python experiments/bc.py -m ablation=multitask")
     if any(m.endswith("-multitask") for m in missing):
         lines += [f"The multi-task rows: `{MULTI_COMMAND}`; the state bound: `{STATE_COMMAND}`.", ""]

@@ -160,6 +160,8 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     for seed, success in ((0, 0.25), (1, 0.75)):  # a seeds=[0,1] run
         res = fake_results("baseline-train30", lambda a, s=success: s, with_head=False)
         write(lift / "baseline-train30" / f"seed{seed}" / "eval" / "results.json", res)
+    stages = {"data_s": 60.0, "train_s": 1800.0, "eval_s": 300.0}  # seed 1's wall time: 36 min
+    write(lift / "baseline-train30" / "seed1" / "run.json", {"name": "baseline-train30/seed1", "stages_s": stages})
     for name, success in (("baseline", 0.25), ("camvla", 0.5)):
         write(
             bc / "Stack_Panda" / name / "eval" / "results.json",
@@ -210,6 +212,7 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     # of 20 seen episodes), and 15 vs 30 deg on the views neither trained on
     assert "| camvla-train30 | baseline-train30 | seen | 20 | 5 | 0 | 50.0% | 25.0% | 0.062 | 1 |" in density
     assert "| baseline | baseline-train30 | unseen |" in density
+    assert "Compute: 1 run (" in density and "0.6 h of wall time" in density and "; 5 runs without a record)" in density
     assert (
         "Not run yet: camvla_dagger-train30, baseline-train45, camvla-train45, camvla_dagger-train45."
         in pages["density.md"]
