@@ -51,7 +51,7 @@ defaults.register()
 log = logging.getLogger(__name__)
 
 #: PPOConfig fields that may differ when a run is resumed (everything else is its recipe)
-RESUMABLE_CHANGES = ("total_timesteps", "resume", "progress_bar", "device")
+RESUMABLE_CHANGES = ("total_timesteps", "resume", "progress_bar", "device", "out_dir")  # out_dir: a moved run
 
 
 def extend_finished(run_dir: Path, pcfg) -> bool:

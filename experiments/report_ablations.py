@@ -101,9 +101,12 @@ def compute_note(runs: Iterable[dict]) -> list[str]:
     if not known:
         return []
     unknown = len(walls) - len(known)
-    note = f"Compute: {len(known)} run{'s' * (len(known) != 1)} (one per training seed; an evaluation-only run on another's weights"
-    note += f" counts its evaluation), {sum(known) / 3600:.1f} h of wall time on the 2-core CPU (data, training"
-    note += " with checkpoint selection, evaluation" + (f"; {unknown} runs without a record)." if unknown else ").")
+    runs_text = f"{len(known)} run{'s' * (len(known) != 1)}"
+    note = (
+        f"Compute: {runs_text} (one per training seed; an evaluation-only run on another's weights counts its "
+        f"evaluation), {sum(known) / 3600:.1f} h of wall time on the 2-core CPU (data, training with checkpoint "
+        "selection, evaluation" + (f"; {unknown} runs without a record)." if unknown else ").")
+    )
     return [note, ""]
 
 
