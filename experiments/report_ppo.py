@@ -145,7 +145,8 @@ def _select_cell(entries: list[dict]) -> str:
         episodes = [ep for e in have for ep in e[stage]["episodes"]]
         counts.append((sum(bool(ep["success"]) for ep in episodes), len(episodes)))
     (kb, n), (ka, _) = counts
-    return f"{100 * kb / n:.1f}% -> {format_rate(ka / n, n)} ({kb} -> {ka} of {n})"
+    seeds = f"{len(have)} seed{'s' * (len(have) != 1)}"
+    return f"{100 * kb / n:.1f}% -> {format_rate(ka / n, n)} ({kb} -> {ka} of {n}, {seeds})"
 
 
 def _failure_change(entries: list[dict], key: str) -> str:

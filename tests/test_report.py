@@ -85,7 +85,7 @@ def test_ppo_page_from_fake_runs(tmp_path):
     assert "| 2 | 50.0% +- 0.0 [50.0, 50.0] / 50.0% +- 0.0 [50.0, 50.0] |" in row
     assert "50.0% [29.9, 70.1] (BC: 10/20)" in row
     assert "87.5% +- 17.7" in row and "50.0% -> 12.5% (0.25x)" in row and "| 1,024 | 10 min |" in row
-    assert "| 50.0% -> 75.0% [65.9, 82.3] (52 -> 78 of 104) |" in row  # 2 seeds x 13 views x 4 placements
+    assert "| 50.0% -> 75.0% [65.9, 82.3] (52 -> 78 of 104, 2 seeds) |" in row  # 2 seeds x 13 views x 4 placements
     base = next(line for line in page.splitlines() if line.startswith("| base_residual |"))
     assert "| 1 | 50.0% [" in base  # one seed: a Wilson interval over its episodes
     assert "- camera_residual: seen McNemar" in page and "t over seeds +37.5 points" in page
