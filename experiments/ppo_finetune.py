@@ -25,8 +25,7 @@ from every other set: where recipes are compared), ``results.md``, ``run.json``.
 A finished run re-run with ``resume=true`` and a larger ``ppo.total_timesteps`` continues training
 from its checkpoint (constant learning rates: the same run as one started at the larger budget); its
 earlier evaluations move to ``eval_after_<env steps>/`` and ``eval_select_<env steps>/`` and stay in
-the report. Any other
-change of the PPO recipe on resume is an error.
+the report. Any other change of the PPO recipe on resume is an error.
 """
 
 import os
@@ -249,11 +248,12 @@ def main(cfg: DictConfig) -> dict:
     else:
         out = finetune(pcfg, evaluate_fn=lambda policy, step: curve_eval(policy, None))
     after_dir = run_dir / "eval_after"
+    finetuned = finetuned_policy(pcfg, f"{name} after PPO")  # for the test grid and the selection set
     if (after_dir / "results.json").is_file():
         after = json.loads((after_dir / "results.json").read_text())
     else:
         after = evaluate(
-            finetuned_policy(pcfg, f"{name} after PPO"),
+            finetuned,
             spec,
             test_cfg(after_dir),
             instruction=instruction,
@@ -267,7 +267,7 @@ def main(cfg: DictConfig) -> dict:
     results.append(after)
     if init is not None:  # recipes are compared here: BC and the fine-tuned policy on training views only
         select_eval(init, run_dir / "eval_select" / "bc")
-        select_eval(finetuned_policy(pcfg, f"{name} after PPO"), run_dir / "eval_select" / "after")
+        select_eval(finetuned, run_dir / "eval_select" / "after")
     table = format_table(results)
     (run_dir / "results.md").write_text(table + "\n")
     write_json(

@@ -59,6 +59,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.utils import explained_variance
 from torch.nn import functional as F
 
+from policies.residual import RESIDUAL_FRAMES
 from wrappers.hand_eye import HAND_EYE_SOURCES
 
 __all__ = ["AbsorbingSuccess", "FineTunePPO", "PPOConfig", "finetune", "finetuned_policy", "make_env_fn"]
@@ -164,8 +165,8 @@ class PPOConfig:
             raise FileNotFoundError(f"PPOConfig.init={self.init!r}: no such BC checkpoint")
         if self.init is None and self.action_frame == "camera" and self.hand_eye == "predicted":
             raise ValueError("init=None has no trained geometric head: use hand_eye=ground_truth for camera actions")
-        if self.residual_frame not in ("action", "base"):
-            raise ValueError(f"PPOConfig.residual_frame must be 'action' or 'base', got {self.residual_frame!r}")
+        if self.residual_frame not in RESIDUAL_FRAMES:
+            raise ValueError(f"PPOConfig.residual_frame must be one of {RESIDUAL_FRAMES}, got {self.residual_frame!r}")
         turned = self.residual_frame == "base" and self.action_frame == "camera"
         if turned and (self.actor != "residual" or self.hand_eye != "predicted"):
             raise ValueError(

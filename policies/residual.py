@@ -47,6 +47,7 @@ from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+from camvla_suite import geometry
 from policies.camvla_lite import ACTION_DIM, CamVLALite
 from policies.sb3 import ActorCriticGroups
 
@@ -134,9 +135,8 @@ class ResidualInputs:
         ``bc_action + scale * clip(residual)``, the residual first turned from the base frame into the
         camera frame with the predicted ``R_base_cam`` when ``residual_frame="base"``."""
         r = scale * np.clip(np.asarray(residual, np.float64), -1.0, 1.0)
-        if self.rotate:
-            R = self.bc.predict_hand_eye(self._obs)  # the chunk's pass: what the wrapper composes with
-            r = np.concatenate([R.T @ r[:3], R.T @ r[3:6], r[6:]])
+        if self.rotate:  # R: the chunk's pass, what the wrapper composes with
+            r = geometry.base_to_camera_action(self.bc.predict_hand_eye(self._obs), r)
         # not clipped to the action space: the BC action goes to the env as BC executes it (the
         # camera-frame wrapper rotates, then the controller clips; clipping before would differ)
         return (bc_action + r).astype(np.float32)
