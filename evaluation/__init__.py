@@ -9,10 +9,13 @@ from evaluation import harness
 from evaluation.harness import (  # noqa: F401 - the public API, listed once in harness.__all__
     EVAL_SEED,
     EvalConfig,
+    episode_seed,
     evaluate,
     format_table,
+    make_eval_env,
     plot_success_vs_azimuth,
     relative_drops,
+    rollout,
     summarize,
 )
 

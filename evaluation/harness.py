@@ -50,7 +50,7 @@ import math
 import multiprocessing as mp
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -68,9 +68,12 @@ __all__ = [
     "EvalConfig",
     "EvalPolicy",
     "evaluate",
+    "episode_seed",
     "format_table",
+    "make_eval_env",
     "plot_success_vs_azimuth",
     "relative_drops",
+    "rollout",
     "summarize",
 ]
 
@@ -368,7 +371,7 @@ def _init_worker(policy_source, spec_dict: dict, cfg_dict: dict, instruction: st
         spec = EnvSpec(**spec_dict)
         if cfg.horizon is not None:
             spec = dataclasses.replace(spec, horizon=int(cfg.horizon))
-        env, predictor = _make_eval_env(spec, policy, cfg, instruction)
+        env, predictor = make_eval_env(spec, policy, cfg, instruction)
         _WORKER.update(
             policy=policy,
             predictor=predictor,
@@ -382,7 +385,7 @@ def _init_worker(policy_source, spec_dict: dict, cfg_dict: dict, instruction: st
         _WORKER["error"] = exc
 
 
-def _make_eval_env(spec, policy, cfg: EvalConfig, instruction: str | None = None):
+def make_eval_env(spec, policy, cfg: EvalConfig, instruction: str | None = None):
     """adapter -> camera over the grid (drifting optionally) -> [camera-frame proprio] -> [camera actions].
 
     Returns:
@@ -442,29 +445,47 @@ def _hand_eye_errors(policy, obs, info) -> tuple[float, float]:
     return rot, trans
 
 
-def _run_episode(job: tuple[int, int, str | None]) -> dict[str, Any]:
-    view_index, episode, video_path = job
-    w = _WORKER
-    if "error" in w:
-        raise RuntimeError(f"evaluation worker failed to start: {w['error']!r}") from w["error"]
-    env, policy, cfg = w["env"], w["policy"], w["cfg"]
-    seed = int(cfg.seed) + episode + (view_index * int(cfg.episodes) if cfg.placements == "distinct" else 0)
+def episode_seed(cfg: EvalConfig, view_index: int, episode: int) -> int:
+    """The reset seed of ``episode`` on view ``view_index`` (see ``EvalConfig.placements``)."""
+    offset = view_index * int(cfg.episodes) if cfg.placements == "distinct" else 0
+    return int(cfg.seed) + int(episode) + offset
+
+
+def rollout(
+    env,
+    policy,
+    cfg: EvalConfig,
+    view_index: int,
+    episode: int,
+    instruction: str,
+    horizon: int,
+    predictor=None,
+    video_path: str | None = None,
+    on_step: Callable[[Any, np.ndarray, dict, dict], None] | None = None,
+) -> dict[str, Any]:
+    """One evaluation episode on an env of :func:`make_eval_env`: the row ``results["episodes"]`` holds.
+
+    ``on_step(env, action, obs, info)``, if given, is called after every env step (a diagnostic's
+    probe of the simulator state; it must not change the env).
+    """
+    seed = episode_seed(cfg, view_index, episode)
     start = time.perf_counter()
     obs, info = env.reset(seed=seed, options={"view_index": view_index})
-    policy.reset(w["instruction"])
-    predictor = w["predictor"]
+    policy.reset(instruction)
     if predictor is not None and predictor is not policy:
-        predictor.reset(w["instruction"])
+        predictor.reset(instruction)
     frames = [obs["image"]] if video_path else None
     rot_errs, trans_errs = [], []
     success, ret, length = False, 0.0, 0
-    for _ in range(w["horizon"]):
+    for _ in range(horizon):
         action = policy.select_action(obs)
         if predictor is not None:
             rot, trans = _hand_eye_errors(predictor, obs, info)
             rot_errs.append(rot)
             trans_errs.append(trans)
         obs, reward, terminated, truncated, info = env.step(action)
+        if on_step is not None:
+            on_step(env, action, obs, info)
         ret += float(reward)
         length += 1
         if frames is not None:
@@ -477,7 +498,7 @@ def _run_episode(job: tuple[int, int, str | None]) -> dict[str, Any]:
         _write_video(video_path, frames, cfg.video_scale)
     return {
         "view_index": view_index,
-        "azimuth_deg": float(w["grid"][view_index].azimuth_deg),  # the base view's, when drifting
+        "azimuth_deg": float(cfg.grid()[view_index].azimuth_deg),  # the base view's, when drifting
         "episode": episode,
         "seed": seed,
         "success": bool(success),
@@ -491,6 +512,24 @@ def _run_episode(job: tuple[int, int, str | None]) -> dict[str, Any]:
         "seconds": time.perf_counter() - start,
         "video": video_path,
     }
+
+
+def _run_episode(job: tuple[int, int, str | None]) -> dict[str, Any]:
+    view_index, episode, video_path = job
+    w = _WORKER
+    if "error" in w:
+        raise RuntimeError(f"evaluation worker failed to start: {w['error']!r}") from w["error"]
+    return rollout(
+        w["env"],
+        w["policy"],
+        w["cfg"],
+        view_index,
+        episode,
+        w["instruction"],
+        w["horizon"],
+        predictor=w["predictor"],
+        video_path=video_path,
+    )
 
 
 def _write_video(path: str, frames: list[np.ndarray], scale: int) -> None:

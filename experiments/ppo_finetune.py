@@ -123,6 +123,8 @@ def main(cfg: DictConfig) -> dict:
     actor = ppo["actor"] if init else "scratch"
     if actor == "residual" and cfg.action_frame == "camera" and ppo["residual_frame"] == "base":
         actor = "baseresidual"  # the diagnostic (policies.residual): its own run
+    if ppo["view_sampling"] == "failures":
+        actor += "_hardviews"  # the view curriculum (wrappers.hard_views): its own run
     name = cfg.name or f"{cfg.action_frame}_{actor}"
     run_dir = Path(hydra.utils.to_absolute_path(cfg.out_root)) / f"{cfg.env.task}_{cfg.env.robot}" / name
     run_dir = run_dir / f"seed{cfg.seed}"

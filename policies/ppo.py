@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import logging
 import os
 import time
@@ -59,6 +60,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.utils import explained_variance
 from torch.nn import functional as F
 
+from camvla_suite.logs import write_json
 from policies.residual import RESIDUAL_FRAMES
 from wrappers.hand_eye import HAND_EYE_SOURCES
 
@@ -71,6 +73,8 @@ ACTORS = ("residual", "full")
 HAND_EYE = tuple(s for s in HAND_EYE_SOURCES if s in ("predicted", "ground_truth"))  # camera-frame fine-tuning
 CHECKPOINT = "ppo.zip"
 VECNORMALIZE = "vecnormalize.pkl"
+CURRICULUM = "view_curriculum.json"  # view_sampling="failures": every worker's counts, with the checkpoint
+VIEW_SAMPLING = ("uniform", "failures")
 #: PPOConfig fields passed to ``stable_baselines3.PPO`` as they are.
 SB3_PPO_ARGS = (
     "n_steps",
@@ -117,6 +121,9 @@ class PPOConfig:
     hand_eye: str = "predicted"  # camera frame: the BC head's rotation, or ground_truth
     instruction: str | None = None  # default: the task's registered instruction
     views: str = "train15"  # episodes draw a view from this grid
+    # "uniform", or "failures": more often the views the policy fails on (wrappers.hard_views)
+    view_sampling: str = "uniform"
+    view_uniform_mix: float = 0.5  # view_sampling="failures": the uniform draw's share
     image_size: int = 84
     reward_shaping: bool = False  # False: success only (1, then the episode ends); True: robosuite's dense reward
     normalize_reward: bool = True  # divide rewards by a running std of the discounted return
@@ -189,6 +196,10 @@ class PPOConfig:
         for name in ("critic_warmup_max_steps", "checkpoint_every", "eval_every"):
             if int(getattr(self, name)) < 0:
                 raise ValueError(f"PPOConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.view_sampling not in VIEW_SAMPLING:
+            raise ValueError(f"PPOConfig.view_sampling must be one of {VIEW_SAMPLING}, got {self.view_sampling!r}")
+        if not 0 <= self.view_uniform_mix <= 1:
+            raise ValueError(f"PPOConfig.view_uniform_mix must be in [0, 1], got {self.view_uniform_mix}")
         if not -1 <= self.critic_warmup_ev < 1:
             raise ValueError(f"PPOConfig.critic_warmup_ev must be in [-1, 1), got {self.critic_warmup_ev}")
 
@@ -235,6 +246,7 @@ class _EnvFactory:
         from camvla_suite.views import ViewGrid
         from policies.camvla_lite import CamVLALite
         from policies.residual import ResidualEnv
+        from wrappers.hard_views import HardViewCurriculum
         from wrappers.stack import camera_stack
 
         torch.set_num_threads(1)
@@ -263,6 +275,8 @@ class _EnvFactory:
         env = camera_stack(
             env, ViewGrid.named(c.views), state_frame=self.train_frame, action_frame=c.action_frame, hand_eye=hand_eye
         )
+        if c.view_sampling == "failures":
+            env = HardViewCurriculum(env, c.view_uniform_mix)
         if c.reward_shaping:  # robosuite's dense reward, at most 1 per step (reward_scale 1)
             env = AbsorbingSuccess(env, c.gamma, c.horizon)
         if residual:
@@ -407,11 +421,15 @@ class FineTunePPO(PPO):
 # ----------------------------------------------------------------------------------------------
 # Callbacks: checkpoints, the training-episode curve, the evaluation curve
 # ----------------------------------------------------------------------------------------------
-def save_atomic(model, path: Path) -> None:
-    """``ppo.zip`` and, with reward normalisation, its running statistics, each written atomically
-    (statistics first: a checkpoint never has older statistics than its weights)."""
+def save_atomic(model, path: Path, curriculum: bool = False) -> None:
+    """``ppo.zip`` and, with reward normalisation, its running statistics (and with ``curriculum``
+    the view curriculum's counts), each written atomically (the state first: a checkpoint never has
+    older state than its weights)."""
     venv = model.get_env()
     from stable_baselines3.common.vec_env import VecNormalize
+
+    if curriculum:
+        write_json(path.with_name(CURRICULUM), {"workers": venv.env_method("curriculum_state")})
 
     if isinstance(venv, VecNormalize):
         stats = path.with_name(VECNORMALIZE)
@@ -450,7 +468,7 @@ def _callbacks(cfg: PPOConfig, out_dir: Path, evaluate_now: Callable[[Any], None
                 )
             self.model.wall_seconds = self.before + time.time() - self.started
             if cfg.checkpoint_every and self.num_timesteps - self.last >= cfg.checkpoint_every:
-                save_atomic(self.model, out_dir / CHECKPOINT)
+                save_atomic(self.model, out_dir / CHECKPOINT, cfg.view_sampling == "failures")
                 self.last = self.num_timesteps
 
         def _on_step(self) -> bool:
@@ -595,6 +613,10 @@ def finetune(cfg: PPOConfig, evaluate_fn: Callable[[Any, int], list[dict]] | Non
         if cfg.resume:
             model = FineTunePPO.load(ckpt, env=venv, device=device, custom_objects=warmup)
             log.info("resumed %s at %d env steps", ckpt, model.num_timesteps)
+            if cfg.view_sampling == "failures" and (out_dir / CURRICULUM).is_file():
+                workers = json.loads((out_dir / CURRICULUM).read_text())["workers"]
+                for i, state in enumerate(workers):
+                    venv.env_method("load_curriculum_state", state, indices=[i])
             for name in ("train_log.csv", "learning_curve.csv", "eval_curve.csv"):
                 _truncate_rows(out_dir / name, model.num_timesteps)
         else:
@@ -627,7 +649,7 @@ def finetune(cfg: PPOConfig, evaluate_fn: Callable[[Any, int], list[dict]] | Non
                 tb_log_name="ppo",
             )
             model.wall_seconds = before + time.time() - started
-        save_atomic(model, ckpt)
+        save_atomic(model, ckpt, cfg.view_sampling == "failures")
         evaluate_now(model)
         out = {
             "checkpoint": str(ckpt),

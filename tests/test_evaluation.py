@@ -12,9 +12,9 @@ from camvla_suite.views import ViewGrid
 from evaluation.harness import (
     EvalConfig,
     _init_worker,
-    _make_eval_env,
     evaluate,
     format_table,
+    make_eval_env,
     relative_drops,
     summarize,
 )
@@ -221,10 +221,10 @@ def test_star_variant_sees_camera_frame_proprio_and_drift_moves_the_camera(saved
 
 
 @pytest.mark.robosuite
-def test_make_eval_env_refuses_predicted_hand_eye_without_a_head(saved):
+def testmake_eval_env_refuses_predicted_hand_eye_without_a_head(saved):
     policy = CamVLALite.load(saved["baseline"])
     with pytest.raises(ValueError, match="acts in the base frame"):
-        _make_eval_env(EnvSpec("Lift"), policy, EvalConfig(views=[0], hand_eye="ground_truth"))
+        make_eval_env(EnvSpec("Lift"), policy, EvalConfig(views=[0], hand_eye="ground_truth"))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -259,7 +259,7 @@ def test_any_policy_object_is_evaluated_and_its_hand_eye_error_measured():
     """A predictor off by exactly 7 deg about one axis (and 2 cm) is measured at 7 deg and 2 cm."""
     spec = EnvSpec("Lift", horizon=150)
     cfg = EvalConfig(views=[30.0], episodes=2, horizon=5, workers=1, progress=False, videos=0)
-    env, _ = _make_eval_env(spec, _Scripted(np.eye(4)), cfg)
+    env, _ = make_eval_env(spec, _Scripted(np.eye(4)), cfg)
     _, info = env.reset(seed=cfg.seed, options={"view_index": 0})
     T_gt = info["T_base_cam"]
     env.close()

@@ -184,6 +184,24 @@ def test_action_frame_must_match_the_bc_policy(bc_policies, tmp_path):
         _config(tmp_path, bc_policies["camvla"], "camera", residual_scale=0.0)
     with pytest.raises(ValueError, match="give init, or use actor='full'"):
         PPOConfig(init=None, policy=PolicyConfig.camvla(**TINY).to_dict(), action_frame="base")
+    with pytest.raises(ValueError, match="view_sampling must be one of"):
+        _config(tmp_path, bc_policies["camvla"], "camera", view_sampling="hard")
+    with pytest.raises(ValueError, match="view_uniform_mix must be in"):
+        _config(tmp_path, bc_policies["camvla"], "camera", view_uniform_mix=-0.1)
+
+
+def test_view_curriculum_counts_travel_with_the_checkpoint(bc_policies, tmp_path):
+    """view_sampling="failures": the workers' counts are saved with ppo.zip and a resumed run
+    continues them (16-step episodes: two per 32 env steps, all failures for an untrained policy)."""
+    import json
+
+    kw = dict(view_sampling="failures", horizon=16)
+    finetune(_config(tmp_path, bc_policies["baseline"], "base", **kw))
+    state = json.loads((tmp_path / "base" / "view_curriculum.json").read_text())["workers"]
+    assert len(state) == 1 and sum(state[0]["episodes"]) == 2 and state[0]["failures"] == state[0]["episodes"]
+    finetune(_config(tmp_path, bc_policies["baseline"], "base", total_timesteps=64, resume=True, **kw))
+    state = json.loads((tmp_path / "base" / "view_curriculum.json").read_text())["workers"]
+    assert sum(state[0]["episodes"]) == 4
 
 
 def test_residual_env_renders_once_per_chunk_and_acts_the_same(bc_policies):
@@ -271,3 +289,14 @@ def test_ppo_finetune_script_smoke_per_frame(bc_policies, tmp_path, frame):
     # another recipe on resume is an error naming what changed
     done = subprocess.run([*command, "resume=true", "ppo.learning_rate=0.0003"], capture_output=True, text=True)
     assert done.returncode != 0 and "learning_rate: 0.0001 -> 0.0003" in done.stderr
+    # the failure-mode diagnostic replays the fine-tuned policy's test episodes exactly
+    sys.path.insert(0, str(root / "experiments"))
+    import failure_modes
+
+    rows = failure_modes.main(
+        ["--results", str(run / "eval_after" / "results.json"), "--ppo-run", str(run), "--episodes", "all"]
+    )
+    after = json.loads((run / "eval_after" / "results.json").read_text())
+    assert len(rows) == len(after["episodes"]) and all(r["success"] == r["recorded_success"] for r in rows)
+    assert all(r["class"] in failure_modes.CLASSES for r in rows)
+    assert "0 ended differently" in (run / "eval_after" / "failure_modes.md").read_text()

@@ -1,0 +1,234 @@
+"""Why a Lift policy fails: replay evaluation episodes and measure the grasp (a diagnostic).
+
+Re-runs episodes of an evaluation (``results.json`` of ``evaluate.py``, ``bc.py`` or
+``ppo_finetune.py``: same views, same placements, same policy) with a probe of the simulator state
+after every step, and classifies each episode:
+
+- ``success``;
+- ``never_reached``: the gripper never came within 3 cm of the cube;
+- ``missed``: it reached the cube but the cube never rose 1 cm (a grasp that closed on air or
+  pushed the cube);
+- ``slipped``: the cube rose at least 1 cm, then fell or stalled below the success height.
+
+For every episode it also measures the **first grasp**: the gripper-to-cube offset (cm) at the
+first step the gripper command turns to closing, split into the component along the camera's ray
+to the cube (``depth_cm``, positive = the gripper beyond the cube, as seen from the camera) and the
+component across it (``lateral_cm``). A camera-frame policy whose failures sit at the extreme
+views with a large depth offset misjudges the cube's distance from the camera, not its direction.
+
+Usage:
+    python experiments/failure_modes.py --results <eval_dir>/results.json --policy <run>/train/policy.pt
+    python experiments/failure_modes.py --results <ppo run>/eval_after/results.json --ppo-run <ppo run>
+    # options: --episodes failed|all (default failed) --azimuths 65 70 ... --out DIR
+
+The replay is pixel-exact (same seeds, deterministic policy), so each replayed episode must end as
+recorded; a mismatch is reported (and counted) rather than hidden. Lift only: other tasks raise.
+Writes ``<out>/failure_modes.json`` (per episode) and ``<out>/failure_modes.md`` (per class and view).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import logging
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+log = logging.getLogger("failure_modes")
+
+#: thresholds of the classes (metres)
+REACH_M, LIFT_M = 0.03, 0.01
+CLASSES = ("success", "never_reached", "missed", "slipped")
+
+
+class GraspProbe:
+    """An ``on_step`` probe of :func:`evaluation.rollout` for robosuite's Lift: cube, gripper, grasp."""
+
+    def __init__(self, env):
+        rs = env.unwrapped.rs_env
+        from robosuite.environments.manipulation.lift import Lift
+
+        if not isinstance(rs, Lift):
+            raise ValueError(f"failure_modes measures Lift's cube grasp; this env is {type(rs).__name__!r}")
+        self.rs = rs
+        self.site = rs.robots[0].eef_site_id["right"]
+        self.z0 = None
+        self.min_dist = np.inf
+        self.max_rise = -np.inf
+        self.grasp = None
+        self.t = 0
+
+    def cube(self) -> np.ndarray:
+        return np.array(self.rs.sim.data.body_xpos[self.rs.cube_body_id])
+
+    def __call__(self, env, action, obs, info) -> None:
+        self.t += 1
+        cube, eef = self.cube(), np.array(self.rs.sim.data.site_xpos[self.site])
+        if self.z0 is None:
+            self.z0 = cube[2]
+        self.min_dist = min(self.min_dist, float(np.linalg.norm(eef - cube)))
+        self.max_rise = max(self.max_rise, float(cube[2] - self.z0))
+        if self.grasp is None and float(action[-1]) > 0.0:  # robosuite: +1 closes the gripper
+            T_world_cam = np.asarray(env.unwrapped.T_world_cam(), np.float64)
+            ray = cube - T_world_cam[:3, 3]
+            ray /= np.linalg.norm(ray)
+            offset = eef - cube
+            depth = float(offset @ ray)
+            self.grasp = {
+                "step": self.t,
+                "offset_cm": (100 * offset).round(2).tolist(),
+                "dist_cm": float(100 * np.linalg.norm(offset)),
+                "depth_cm": 100 * depth,
+                "lateral_cm": float(100 * np.linalg.norm(offset - depth * ray)),
+            }
+
+    def classify(self, success: bool) -> str:
+        if success:
+            return "success"
+        if self.min_dist > REACH_M:
+            return "never_reached"
+        return "missed" if self.max_rise < LIFT_M else "slipped"
+
+
+def load_policy(args):
+    """The policy the evaluation ran: a BC checkpoint, or a PPO run's fine-tuned policy."""
+    if args.ppo_run:
+        from policies.ppo import PPOConfig, finetuned_policy
+
+        run = json.loads((Path(args.ppo_run) / "run.json").read_text())
+        fields = {**run["ppo_config"], "out_dir": str(args.ppo_run), "resume": False}
+        return finetuned_policy(PPOConfig(**fields))
+    from policies.camvla_lite import CamVLALite
+
+    return CamVLALite.load(args.policy).eval()
+
+
+def replay(args) -> list[dict]:
+    import dataclasses
+
+    from camvla_suite.data.demos import EnvSpec
+    from evaluation import EvalConfig, make_eval_env, rollout
+
+    results = json.loads(Path(args.results).read_text())
+    if results["env"]["task"] != "Lift":
+        raise ValueError(f"failure_modes measures Lift's cube grasp; {args.results} is {results['env']['task']!r}")
+    fields = {f.name for f in dataclasses.fields(EvalConfig)}
+    cfg = EvalConfig(**{**{k: v for k, v in results["config"].items() if k in fields}, "workers": 1, "out_dir": None})
+    spec = EnvSpec(
+        **{k: results["env"][k] for k in ("task", "robot", "seed", "base_yaw_deg", "horizon", "control_freq")}
+    )
+    if cfg.horizon is not None:
+        spec = dataclasses.replace(spec, horizon=int(cfg.horizon))
+    policy = load_policy(args)
+    env, predictor = make_eval_env(spec, policy, cfg, results["instruction"])
+    wanted = [
+        e
+        for e in results["episodes"]
+        if (args.episodes == "all" or not e["success"])
+        and (not args.azimuths or any(abs(e["azimuth_deg"] - a) < 1e-6 for a in args.azimuths))
+    ]
+    from camvla_suite.logs import progress
+
+    rows = []
+    bar = progress(len(wanted), desc="replay", unit="episode")
+    for e in wanted:
+        probe = GraspProbe(env)
+        out = rollout(
+            env,
+            policy,
+            cfg,
+            e["view_index"],
+            e["episode"],
+            results["instruction"],
+            spec.horizon,
+            predictor=predictor,
+            on_step=probe,
+        )
+        rows.append(
+            {
+                "view_index": e["view_index"],
+                "azimuth_deg": e["azimuth_deg"],
+                "episode": e["episode"],
+                "recorded_success": bool(e["success"]),
+                "success": out["success"],
+                "length": out["length"],
+                "class": probe.classify(out["success"]),
+                "min_dist_cm": 100 * probe.min_dist,
+                "max_rise_cm": 100 * probe.max_rise,
+                "grasp": probe.grasp,
+            }
+        )
+        bar.update(1)
+    bar.close()
+    return rows
+
+
+def _mean(values) -> str:
+    values = [v for v in values if v is not None]
+    return f"{np.mean(values):.1f} ({len(values)})" if values else "-"
+
+
+def summary_markdown(rows: list[dict], source: str) -> str:
+    mismatched = sum(r["success"] != r["recorded_success"] for r in rows)
+    counts = collections.Counter(r["class"] for r in rows)
+    lines = [
+        f"# Failure modes: {source}",
+        "",
+        f"{len(rows)} replayed episodes; {mismatched} ended differently from the recorded evaluation.",
+        "",
+        "| class | episodes | first-grasp offset cm | depth cm (along the camera ray) | lateral cm |",
+        "|---|---|---|---|---|",
+    ]
+    for c in CLASSES:
+        sel = [r for r in rows if r["class"] == c]
+        if not sel:
+            continue
+        grasps = [r["grasp"] for r in sel if r["grasp"]]
+        lines.append(
+            f"| {c} | {counts[c]} | {_mean(g['dist_cm'] for g in grasps)} | "
+            f"{_mean(g['depth_cm'] for g in grasps)} | {_mean(g['lateral_cm'] for g in grasps)} |"
+        )
+    lines += ["", "Per view (azimuth deg): episodes by class, mean first-grasp depth offset cm", ""]
+    lines += ["| azimuth | " + " | ".join(CLASSES) + " | depth cm |", "|---" * (len(CLASSES) + 2) + "|"]
+    for az in sorted({r["azimuth_deg"] for r in rows}):
+        sel = [r for r in rows if r["azimuth_deg"] == az]
+        by = collections.Counter(r["class"] for r in sel)
+        depth = _mean(r["grasp"]["depth_cm"] for r in sel if r["grasp"])
+        lines.append(f"| {az:+.0f} | " + " | ".join(str(by[c]) for c in CLASSES) + f" | {depth} |")
+    lines += ["", "(n) = episodes with a grasp. Regenerate: `python experiments/failure_modes.py " + source + "`", ""]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> list[dict]:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--results", required=True, help="an evaluation's results.json")
+    who = p.add_mutually_exclusive_group(required=True)
+    who.add_argument("--policy", help="the BC checkpoint (policy.pt) the evaluation ran")
+    who.add_argument("--ppo-run", help="the PPO run folder whose fine-tuned policy the evaluation ran")
+    p.add_argument("--episodes", choices=("failed", "all"), default="failed")
+    p.add_argument("--azimuths", type=float, nargs="*", help="only these views (deg)")
+    p.add_argument("--out", help="output folder (default: beside results.json)")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    rows = replay(args)
+    out = Path(args.out or Path(args.results).parent)
+    out.mkdir(parents=True, exist_ok=True)
+    from camvla_suite.logs import write_json
+
+    write_json(out / "failure_modes.json", {"results": str(args.results), "episodes": rows})
+    source = f"--results {args.results} " + (f"--ppo-run {args.ppo_run}" if args.ppo_run else f"--policy {args.policy}")
+    (out / "failure_modes.md").write_text(summary_markdown(rows, source))
+    log.info("wrote %s", out / "failure_modes.md")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
