@@ -85,6 +85,8 @@ def load_runs(root: Path) -> dict[str, dict[str, list[dict]]]:
                 for p in seed_dir.glob("eval_select_*/after/results.json")
             },
             "start_check": _json(seed_dir / "eval_start_check" / "rows.json"),
+            # experiments/failure_modes.py replays, beside the evaluation they replay
+            "failure_modes": {p.parent.name: _json(p) for p in sorted(seed_dir.glob("eval_*/failure_modes.json"))},
             "curve": _csv(seed_dir / "eval_curve.csv"),
             "train_log": _csv(seed_dir / "train_log.csv"),
             "seconds": run.get("train_seconds"),
@@ -260,6 +262,49 @@ def gains_table(runs: dict[str, list[dict]]) -> str:
     return "\n".join(ablations._table(header, rows))
 
 
+#: a side view, for the failure table: where the camera-frame policy's failures concentrate
+SIDE_VIEW_DEG = 65.0
+
+
+def failure_table(runs: dict[str, list[dict]]) -> str | None:
+    """The failure modes of every replayed evaluation (``experiments/failure_modes.py``), per seed."""
+    import failure_modes
+
+    header = ["run", "evaluation", "replayed", *failure_modes.CLASSES, f"failures at abs(az) >= {SIDE_VIEW_DEG:.0f}"]
+    header += ["grasp depth cm: failures", "successes"]
+    rows = []
+    for name, entries in runs.items():
+        for e in entries:
+            for stage, found in e["failure_modes"].items():
+                eps = found["episodes"]
+                counts = {c: sum(r["class"] == c for r in eps) for c in failure_modes.CLASSES}
+                failed = [r for r in eps if r["class"] != "success"]
+                side = sum(abs(r["azimuth_deg"]) >= SIDE_VIEW_DEG for r in failed)
+
+                def depth(rows):
+                    values = [r["grasp"]["depth_cm"] for r in rows if r["grasp"]]
+                    return f"{np.mean(values):+.1f} ({len(values)})" if values else "-"
+
+                succeeded = [r for r in eps if r["class"] == "success"]
+                differ = sum(r["success"] != r["recorded_success"] for r in eps)
+                replayed = f"{len(eps)}" + (f" ({differ} ended otherwise than recorded)" if differ else "")
+                rows.append(
+                    [f"{name} seed{e['seed']}", stage, replayed, *(str(counts[c]) for c in failure_modes.CLASSES)]
+                    + [f"{side} / {len(failed)}", depth(failed), depth(succeeded)]
+                )
+    if not rows:
+        return None
+    lines = ablations._table(header, rows)
+    lines += [
+        "Replays of the recorded test episodes (`experiments/failure_modes.py`: same views, placements and policy;",
+        "a replay that ends otherwise than recorded is flagged in its row). never_reached:",
+        "the gripper never came within 3 cm of the cube; missed: the cube never rose 1 cm; slipped: it rose and fell.",
+        "Grasp depth: the gripper-to-cube offset along the camera's ray when the gripper first closes (negative:",
+        "short of the cube, seen from the camera), mean (episodes with a grasp).",
+    ]
+    return "\n".join(lines)
+
+
 def by_budget(entries: list[dict]) -> dict[int, list[dict]]:
     """``{env steps: the seeds evaluated on the test grid after that many steps}`` (sorted), each seed
     with ``after`` set to that evaluation: a run extended to a larger budget appears at each one
@@ -365,6 +410,9 @@ def page(root: Path, out: Path) -> str | None:
         gains = gains_table(runs)
         if gains:
             lines += ["Which fine-tuning gains more (after - before, seed k against seed k):", "", gains]
+        failures = failure_table(runs)
+        if failures:
+            lines += ["### Failure modes", "", failures, ""]
         success = plot_success(runs, out / f"ppo_{group}_success.png")
         diagnostics = plot_diagnostics(runs, out / f"ppo_{group}_diagnostics.png")
         lines += [f"![success]({success.name})", "", f"![diagnostics]({diagnostics.name})", ""]

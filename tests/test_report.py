@@ -267,3 +267,25 @@ def test_a_run_is_named_by_its_run_json_not_its_folder(tmp_path):
         write(bc / folder / "run.json", info)
         write(bc / folder / "eval" / "results.json", fake_results("baseline", lambda a: 1.0, with_head=False))
     assert sorted(r["_run"] for r in report.load_bc(tmp_path / "bc")["Lift_Panda"]) == ["baseline-train30", "my_label"]
+
+
+def test_ppo_page_tables_the_replayed_failure_modes(tmp_path):
+    import report_ppo
+
+    fake_ppo_runs(tmp_path / "ppo")
+    seed0 = tmp_path / "ppo" / "Lift_Panda" / "camera_residual" / "seed0"
+
+    def episode(az, cls, depth, recorded=None):
+        success = cls == "success"
+        grasp = {"depth_cm": depth, "lateral_cm": 1.0, "dist_cm": 2.0} if depth is not None else None
+        recorded = success if recorded is None else recorded
+        return {"azimuth_deg": az, "class": cls, "success": success, "recorded_success": recorded, "grasp": grasp}
+
+    episodes = [episode(90, "never_reached", -3.0), episode(-75, "missed", -2.0), episode(0, "slipped", None)]
+    episodes += [episode(85, "success", -1.0), episode(30, "never_reached", -4.0, recorded=True)]
+    write(seed0 / "eval_before" / "failure_modes.json", {"episodes": episodes})
+    page = report_ppo.page(tmp_path / "ppo", tmp_path)
+    assert "### Failure modes" in page
+    row = next(line for line in page.splitlines() if line.startswith("| camera_residual seed0 | eval_before |"))
+    # 5 replayed, one ended otherwise than recorded; 2 never reached, 1 missed, 1 slipped; 2 of 4 failures at the sides
+    assert "| 5 (1 ended otherwise than recorded) | 1 | 2 | 1 | 1 | 2 / 4 | -3.0 (3) | -1.0 (1) |" in row
