@@ -271,7 +271,8 @@ def failure_table(runs: dict[str, list[dict]]) -> str | None:
     import failure_modes
 
     header = ["run", "evaluation", "replayed", *failure_modes.CLASSES, f"failures at abs(az) >= {SIDE_VIEW_DEG:.0f}"]
-    header += ["grasp depth cm: failures", "successes"]
+    side = f"{SIDE_VIEW_DEG:.0f}"
+    header += [f"grasp depth cm, failures at az <= -{side}", f"abs(az) < {side}", f"az >= +{side}", "successes"]
     rows = []
     for name, entries in runs.items():
         for e in entries:
@@ -280,6 +281,11 @@ def failure_table(runs: dict[str, list[dict]]) -> str | None:
                 counts = {c: sum(r["class"] == c for r in eps) for c in failure_modes.CLASSES}
                 failed = [r for r in eps if r["class"] != "success"]
                 side = sum(abs(r["azimuth_deg"]) >= SIDE_VIEW_DEG for r in failed)
+                parts = (
+                    lambda r: r["azimuth_deg"] <= -SIDE_VIEW_DEG,
+                    lambda r: abs(r["azimuth_deg"]) < SIDE_VIEW_DEG,
+                    lambda r: r["azimuth_deg"] >= SIDE_VIEW_DEG,
+                )
 
                 def depth(rows):
                     values = [r["grasp"]["depth_cm"] for r in rows if r["grasp"]]
@@ -290,7 +296,8 @@ def failure_table(runs: dict[str, list[dict]]) -> str | None:
                 replayed = f"{len(eps)}" + (f" ({differ} ended otherwise than recorded)" if differ else "")
                 rows.append(
                     [f"{name} seed{e['seed']}", stage, replayed, *(str(counts[c]) for c in failure_modes.CLASSES)]
-                    + [f"{side} / {len(failed)}", depth(failed), depth(succeeded)]
+                    + [f"{side} / {len(failed)}", *(depth([r for r in failed if part(r)]) for part in parts)]
+                    + [depth(succeeded)]
                 )
     if not rows:
         return None

@@ -288,4 +288,8 @@ def test_ppo_page_tables_the_replayed_failure_modes(tmp_path):
     assert "### Failure modes" in page
     row = next(line for line in page.splitlines() if line.startswith("| camera_residual seed0 | eval_before |"))
     # 5 replayed, one ended otherwise than recorded; 2 never reached, 1 missed, 1 slipped; 2 of 4 failures at the sides
-    assert "| 5 (1 ended otherwise than recorded) | 1 | 2 | 1 | 1 | 2 / 4 | -3.0 (3) | -1.0 (1) |" in row
+    # grasp depth of the failures: az <= -65 (one, -2.0), middle (30 deg: -4.0; 0 deg: no grasp), az >= 65 (-3.0)
+    assert (
+        "| 5 (1 ended otherwise than recorded) | 1 | 2 | 1 | 1 | 2 / 4 | -2.0 (1) | -4.0 (1) | -3.0 (1) | -1.0 (1) |"
+        in row
+    )
