@@ -44,8 +44,15 @@ from camvla_suite.stats import (  # noqa: E402
 
 SPLITS = ("train_views", "unseen_views")
 #: runs whose gains (after - before on the test grid) are compared, seed k against seed k: the two
-#: action frames, and the residual read in the base frame against the camera frame's own
-GAIN_PAIRS = (("camera_residual", "base_residual"), ("camera_baseresidual", "camera_residual"))
+#: action frames (uniform view draw, and the hard-view curriculum), the residual read in the base frame
+#: against the camera frame's own, and the curriculum against the uniform draw in each frame
+GAIN_PAIRS = (
+    ("camera_residual", "base_residual"),
+    ("camera_residual_hardviews", "base_residual_hardviews"),
+    ("camera_baseresidual", "camera_residual"),
+    ("camera_residual_hardviews", "camera_residual"),
+    ("base_residual_hardviews", "base_residual"),
+)
 
 
 def _csv(path: Path) -> list[dict]:
