@@ -1,7 +1,9 @@
 """PPO fine-tuning of a behaviour-cloned CamVLA-lite policy with Stable-Baselines3.
 
 ``finetune(PPOConfig(...))`` builds ``n_envs`` randomised-camera envs in ``SubprocVecEnv`` workers
-(a view re-sampled from the training grid every episode) and runs PPO with one of two actors:
+(a view re-sampled from the training grid every episode: uniformly, or with ``view_sampling="failures"``
+more often the views that worker's policy fails on, :class:`wrappers.hard_views.HardViewCurriculum`)
+and runs PPO with one of two actors:
 
 - ``actor="residual"`` (default; :mod:`policies.residual`): the BC policy is frozen and keeps
   executing its chunks; PPO learns a zero-initialised per-step residual on top (scale
@@ -32,7 +34,7 @@ PPO itself (:class:`FineTunePPO`, SB3's PPO with two additions):
   the dense reward of the remaining steps, so grasping without lifting out-earns success). Rewards
   are normalised by a running return std (``normalize_reward``); advantages per minibatch (SB3).
 
-Outputs in ``out_dir``: ``ppo.zip`` (+ ``vecnormalize.pkl``) every ``checkpoint_every`` env steps,
+Outputs in ``out_dir``: ``ppo.zip`` (+ ``vecnormalize.pkl``, + ``view_curriculum.json``) every ``checkpoint_every`` env steps,
 written atomically (``resume=True`` continues from them with the step counter kept);
 ``train_log.csv`` (per update: warm-up or PPO, explained variance, value loss, KL, clip fraction,
 std); ``learning_curve.csv`` (training episodes' return and success); ``eval_curve.csv``
