@@ -34,8 +34,8 @@ PPO itself (:class:`FineTunePPO`, SB3's PPO with two additions):
   the dense reward of the remaining steps, so grasping without lifting out-earns success). Rewards
   are normalised by a running return std (``normalize_reward``); advantages per minibatch (SB3).
 
-Outputs in ``out_dir``: ``ppo.zip`` (+ ``vecnormalize.pkl``, + ``view_curriculum.json``) every ``checkpoint_every`` env steps,
-written atomically (``resume=True`` continues from them with the step counter kept);
+Outputs in ``out_dir``: ``ppo.zip`` (+ ``vecnormalize.pkl``, + ``view_curriculum.json``) every
+``checkpoint_every`` env steps, written atomically (``resume=True`` continues from them with the step counter kept);
 ``train_log.csv`` (per update: warm-up or PPO, explained variance, value loss, KL, clip fraction,
 std); ``learning_curve.csv`` (training episodes' return and success); ``eval_curve.csv``
 (deterministic rollouts every ``eval_every`` env steps by the caller's ``evaluate_fn``, e.g. on
