@@ -416,7 +416,8 @@ def page(root: Path, out: Path) -> str | None:
         "from the test placements), next to BC itself on the same episodes. Selection set: the training views",
         "only, 20 placements each (seed 3,100,000 on), BC and the fine-tuned policy, episodes pooled over seeds:",
         "recipes are compared there, never on the test grid. Cells over seeds: mean +- std [95% t-interval];",
-        "one seed: Wilson interval.",
+        "one seed: Wilson interval. `*_hardviews`: the hard-view curriculum (`ppo.view_sampling=failures`, each",
+        "env worker draws the training views it fails on more often); the others draw views uniformly.",
         "",
     ]
     for group, runs in groups.items():
