@@ -462,12 +462,15 @@ def rollout(
     predictor=None,
     video_path: str | None = None,
     on_step: Callable[[Any, np.ndarray, dict, dict], None] | None = None,
+    grid: ViewGrid | None = None,
 ) -> dict[str, Any]:
     """One evaluation episode on an env of :func:`make_eval_env`: the row ``results["episodes"]`` holds.
 
     ``on_step(env, action, obs, info)``, if given, is called after every env step (a diagnostic's
-    probe of the simulator state; it must not change the env).
+    probe of the simulator state; it must not change the env). ``grid``: ``cfg.grid()``, when the
+    caller already holds it (built once per worker, not per episode).
     """
+    grid = cfg.grid() if grid is None else grid
     seed = episode_seed(cfg, view_index, episode)
     start = time.perf_counter()
     obs, info = env.reset(seed=seed, options={"view_index": view_index})
@@ -498,7 +501,7 @@ def rollout(
         _write_video(video_path, frames, cfg.video_scale)
     return {
         "view_index": view_index,
-        "azimuth_deg": float(cfg.grid()[view_index].azimuth_deg),  # the base view's, when drifting
+        "azimuth_deg": float(grid[view_index].azimuth_deg),  # the base view's, when drifting
         "episode": episode,
         "seed": seed,
         "success": bool(success),
@@ -529,6 +532,7 @@ def _run_episode(job: tuple[int, int, str | None]) -> dict[str, Any]:
         w["horizon"],
         predictor=w["predictor"],
         video_path=video_path,
+        grid=w["grid"],
     )
 
 
