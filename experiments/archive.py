@@ -1,0 +1,171 @@
+"""Keep finished runs in git: copy their results and final weights between ``outputs/`` and ``reports/runs/``.
+
+``outputs/`` is not tracked (checkpoints, videos, TensorBoard logs), and a development machine can
+be replaced between sessions with nothing of it left. The report pages, the paired tests and the
+PPO fine-tuning all read the runs' own files (``results.json`` per episode, ``run.json``, the PPO
+logs, the BC ``policy.pt`` a PPO run starts from), so those are mirrored into the tracked folder
+``reports/runs/`` under the same relative paths:
+
+    outputs/competence/Lift_Panda/camvla/seed0/eval/results.json
+    -> reports/runs/competence/Lift_Panda/camvla/seed0/eval/results.json
+
+What is kept: text results (``*.json``, ``*.csv``, ``*.md``), final weights (``policy.pt``), and a
+PPO run's resumable state (``ppo.zip``, ``vecnormalize.pkl``; ``view_curriculum.json`` is JSON).
+What is not: training checkpoints with optimiser state (``checkpoint.pt``), ``policy_last.pt``,
+TensorBoard logs, videos, plots (the report command redraws them) and Hydra's config copies.
+
+Usage:
+    python experiments/archive.py save outputs/competence outputs/ppo   # then git add reports/runs
+    python experiments/archive.py restore                                # on a new machine
+
+``save`` copies what is new or changed and refuses a kept file over ``--max-mb`` (naming it);
+``restore`` copies back what ``outputs/`` lacks and never overwrites a file that is there (a run
+that went on after it was archived is newer), unless ``--force``. Both write atomically, so a
+killed copy leaves no half-written file behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import filecmp
+import fnmatch
+import logging
+import os
+import shutil
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+log = logging.getLogger("archive")
+
+ROOT = Path(__file__).resolve().parent.parent
+OUTPUTS = ROOT / "outputs"
+ARCHIVE = ROOT / "reports" / "runs"
+
+#: file names a run keeps in git (fnmatch patterns on the name alone)
+KEPT = ("*.json", "*.csv", "*.md", "policy.pt", "ppo.zip", "vecnormalize.pkl")
+#: folders never kept, wherever they are: TensorBoard logs, videos, Hydra's config copies
+SKIPPED_DIRS = ("tb", "videos", ".hydra")
+#: the largest file ``save`` keeps by default (a CamVLA-lite policy.pt is about 6 MB)
+MAX_MB = 16.0
+
+
+@dataclass
+class Summary:
+    """What a ``save`` or ``restore`` did, file by file (paths relative to the source folder)."""
+
+    copied: list[str] = field(default_factory=list)
+    unchanged: list[str] = field(default_factory=list)
+    kept: list[str] = field(default_factory=list)  # restore: present and different, left as it was
+
+    def line(self) -> str:
+        return f"{len(self.copied)} copied, {len(self.unchanged)} unchanged, {len(self.kept)} kept as they were"
+
+
+def kept_files(root: Path) -> list[Path]:
+    """The files under ``root`` that the archive keeps (sorted, relative to ``root``)."""
+    found = []
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames[:] = sorted(d for d in dirnames if d not in SKIPPED_DIRS)
+        for name in sorted(filenames):
+            if any(fnmatch.fnmatch(name, pattern) for pattern in KEPT) and not name.startswith("."):
+                found.append((Path(dirpath) / name).relative_to(root))
+    return found
+
+
+def _copy_atomic(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(f".{dst.name}.tmp{os.getpid()}")
+    try:
+        shutil.copy2(src, tmp)
+        os.replace(tmp, dst)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _relative_to_outputs(folder: Path, outputs: Path) -> Path:
+    try:
+        return folder.resolve().relative_to(outputs.resolve())
+    except ValueError:
+        raise ValueError(f"archive.py save takes folders inside {outputs}, got {folder}") from None
+
+
+def save(folders: list[Path], outputs: Path = OUTPUTS, archive: Path = ARCHIVE, max_mb: float = MAX_MB) -> Summary:
+    """Copy the kept files of ``folders`` (inside ``outputs``) to the same paths under ``archive``.
+
+    Raises:
+        FileNotFoundError: a folder does not exist.
+        ValueError: a folder is outside ``outputs``, or a kept file is larger than ``max_mb``
+            (nothing is copied then).
+    """
+    if max_mb <= 0:
+        raise ValueError(f"max_mb must be > 0, got {max_mb}")
+    plan: list[tuple[Path, Path, str]] = []
+    for folder in folders:
+        if not folder.is_dir():
+            raise FileNotFoundError(f"no run folder {folder}")
+        prefix = _relative_to_outputs(folder, outputs)
+        for rel in kept_files(folder):
+            src = folder / rel
+            size_mb = src.stat().st_size / 2**20
+            if size_mb > max_mb:
+                raise ValueError(f"{src} is {size_mb:.1f} MB, over --max-mb {max_mb:g}: not archived (nothing was)")
+            plan.append((src, archive / prefix / rel, str(prefix / rel)))
+    summary = Summary()
+    for src, dst, name in plan:
+        if dst.exists() and filecmp.cmp(src, dst, shallow=False):
+            summary.unchanged.append(name)
+            continue
+        _copy_atomic(src, dst)
+        summary.copied.append(name)
+    return summary
+
+
+def restore(outputs: Path = OUTPUTS, archive: Path = ARCHIVE, force: bool = False) -> Summary:
+    """Copy every archived file that ``outputs`` lacks back to its place; with ``force``, also
+    overwrite files that differ (otherwise they are kept and listed)."""
+    summary = Summary()
+    if not archive.is_dir():
+        return summary
+    for rel in kept_files(archive):
+        src, dst = archive / rel, outputs / rel
+        if dst.exists():
+            if filecmp.cmp(src, dst, shallow=False):
+                summary.unchanged.append(str(rel))
+                continue
+            if not force:
+                summary.kept.append(str(rel))
+                continue
+        _copy_atomic(src, dst)
+        summary.copied.append(str(rel))
+    return summary
+
+
+def main(argv: list[str] | None = None) -> Summary:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_save = sub.add_parser("save", help="copy runs' results and weights from outputs/ to reports/runs/")
+    p_save.add_argument("folders", nargs="+", type=Path, help="run folders or groups inside outputs/")
+    p_save.add_argument("--max-mb", type=float, default=MAX_MB)
+    p_restore = sub.add_parser("restore", help="copy archived runs back into outputs/")
+    p_restore.add_argument("--force", action="store_true", help="overwrite files in outputs/ that differ")
+    for p in (p_save, p_restore):
+        p.add_argument("--outputs", type=Path, default=OUTPUTS)
+        p.add_argument("--archive", type=Path, default=ARCHIVE)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    if args.command == "save":
+        summary = save(args.folders, args.outputs, args.archive, args.max_mb)
+    else:
+        summary = restore(args.outputs, args.archive, args.force)
+        for name in summary.kept:
+            log.info("kept (differs from the archive): %s", name)
+    log.info("%s: %s", args.command, summary.line())
+    return summary
+
+
+if __name__ == "__main__":
+    try:
+        main()
+    except (FileNotFoundError, ValueError) as err:
+        sys.exit(f"archive.py: {err}")

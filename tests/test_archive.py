@@ -1,0 +1,113 @@
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+
+import archive  # noqa: E402
+
+
+def _run_folder(outputs: Path) -> Path:
+    """A BC run's layout, with files the archive keeps and files it leaves out."""
+    run = outputs / "competence" / "Lift_Panda" / "camvla" / "seed0"
+    files = {
+        "run.json": b'{"config": {}}',
+        "results.md": b"| a |",
+        "eval/results.json": b'{"episodes": [1, 0, 1]}',
+        "eval/per_view.csv": b"az,success\n0,1\n",
+        "eval/success_vs_azimuth.png": b"\x89PNG",
+        "eval/videos/view0.mp4": b"\x00" * 10,
+        "train/policy.pt": b"weights",
+        "train/checkpoint.pt": b"optimiser" * 10,
+        "train/policy_last.pt": b"last",
+        "train/tb/events.out": b"tb",
+        ".hydra/config.json": b"{}",
+    }
+    for rel, data in files.items():
+        (run / rel).parent.mkdir(parents=True, exist_ok=True)
+        (run / rel).write_bytes(data)
+    ppo = outputs / "ppo" / "Lift_Panda" / "camera_residual_hardviews" / "seed0"
+    ppo.mkdir(parents=True)
+    for name in ("ppo.zip", "vecnormalize.pkl", "view_curriculum.json", "train_log.csv"):
+        (ppo / name).write_bytes(name.encode())
+    return run
+
+
+KEPT = {
+    "competence/Lift_Panda/camvla/seed0/run.json",
+    "competence/Lift_Panda/camvla/seed0/results.md",
+    "competence/Lift_Panda/camvla/seed0/eval/results.json",
+    "competence/Lift_Panda/camvla/seed0/eval/per_view.csv",
+    "competence/Lift_Panda/camvla/seed0/train/policy.pt",
+    "ppo/Lift_Panda/camera_residual_hardviews/seed0/ppo.zip",
+    "ppo/Lift_Panda/camera_residual_hardviews/seed0/vecnormalize.pkl",
+    "ppo/Lift_Panda/camera_residual_hardviews/seed0/view_curriculum.json",
+    "ppo/Lift_Panda/camera_residual_hardviews/seed0/train_log.csv",
+}
+
+
+def test_save_keeps_results_and_final_weights_only(tmp_path):
+    outputs, store = tmp_path / "outputs", tmp_path / "reports" / "runs"
+    _run_folder(outputs)
+    summary = archive.save([outputs / "competence", outputs / "ppo"], outputs, store)
+    assert set(summary.copied) == KEPT
+    assert {str(p) for p in archive.kept_files(store)} == KEPT
+    # a second save copies nothing; a changed file is copied again
+    assert archive.save([outputs / "competence"], outputs, store).copied == []
+    (outputs / "competence/Lift_Panda/camvla/seed0/eval/results.json").write_bytes(b'{"episodes": [1, 1, 1]}')
+    again = archive.save([outputs / "competence"], outputs, store)
+    assert again.copied == ["competence/Lift_Panda/camvla/seed0/eval/results.json"]
+    assert (store / again.copied[0]).read_bytes() == b'{"episodes": [1, 1, 1]}'
+
+
+def test_restore_fills_a_new_machine_and_never_overwrites_newer_work(tmp_path):
+    outputs, store = tmp_path / "outputs", tmp_path / "reports" / "runs"
+    _run_folder(outputs)
+    archive.save([outputs], outputs, store)
+
+    fresh = tmp_path / "fresh_outputs"
+    restored = archive.restore(fresh, store)
+    assert set(restored.copied) == KEPT
+    for rel in KEPT:
+        assert (fresh / rel).read_bytes() == (outputs / rel).read_bytes()
+
+    # a PPO run that went on after the save: restore leaves its checkpoint alone, --force replaces it
+    zip_ = fresh / "ppo/Lift_Panda/camera_residual_hardviews/seed0/ppo.zip"
+    zip_.write_bytes(b"newer")
+    (fresh / "competence/Lift_Panda/camvla/seed0/run.json").unlink()
+    second = archive.restore(fresh, store)
+    assert second.copied == ["competence/Lift_Panda/camvla/seed0/run.json"]
+    assert second.kept == ["ppo/Lift_Panda/camera_residual_hardviews/seed0/ppo.zip"]
+    assert zip_.read_bytes() == b"newer"
+    assert archive.restore(fresh, store, force=True).copied == [second.kept[0]]
+    assert zip_.read_bytes() == b"ppo.zip"
+
+
+def test_save_refuses_a_large_file_by_name_and_copies_nothing(tmp_path):
+    outputs, store = tmp_path / "outputs", tmp_path / "runs"
+    run = _run_folder(outputs)
+    (run / "train" / "policy.pt").write_bytes(b"\x00" * (2 * 2**20))
+    with pytest.raises(ValueError, match=r"policy\.pt is 2\.0 MB, over --max-mb 1"):
+        archive.save([outputs / "competence"], outputs, store, max_mb=1.0)
+    assert not store.exists()
+
+
+def test_save_refuses_folders_outside_outputs_or_missing(tmp_path):
+    outputs = tmp_path / "outputs"
+    _run_folder(outputs)
+    with pytest.raises(ValueError, match="folders inside"):
+        archive.save([tmp_path], outputs, tmp_path / "runs")
+    with pytest.raises(FileNotFoundError, match="no run folder"):
+        archive.save([outputs / "nope"], outputs, tmp_path / "runs")
+    with pytest.raises(ValueError, match="max_mb must be > 0, got 0"):
+        archive.save([outputs], outputs, tmp_path / "runs", max_mb=0)
+
+
+def test_command_line_round_trip(tmp_path):
+    outputs, store = tmp_path / "outputs", tmp_path / "runs"
+    _run_folder(outputs)
+    common = ["--outputs", str(outputs), "--archive", str(store)]
+    assert len(archive.main(["save", str(outputs / "ppo"), *common]).copied) == 4
+    fresh = ["--outputs", str(tmp_path / "fresh"), "--archive", str(store)]
+    assert len(archive.main(["restore", *fresh]).copied) == 4
