@@ -281,6 +281,55 @@ class RobosuiteAdapter(gym.Env):
         return info
 
 
+def guard_render_context_teardown() -> None:
+    """Make robosuite free a GL render context *in that context* (idempotent; patches robosuite 1.5).
+
+    robosuite's ``MjRenderContext.__del__`` frees its ``MjrContext`` (framebuffers, textures) in
+    whichever GL context is current, not its own. With two envs in one process, dropping or
+    hard-resetting one deletes the GL objects of the other by name: the survivor then renders
+    near-white frames and all-background segmentation, silently
+    (``tests/test_envs.py::test_freeing_one_env_leaves_the_other_rendering``). The replacement makes
+    its own context current to free it, then makes the previously current EGL context current again.
+    """
+    from robosuite.utils.binding_utils import MjRenderContext
+
+    if getattr(MjRenderContext.__del__, "_camvla_guard", False):
+        return
+
+    def free_in_own_context(self):
+        gl_ctx = getattr(self, "gl_ctx", None)
+        con = getattr(self, "con", None)
+        if gl_ctx is None or con is None:
+            return
+        restore = _current_egl_context_restorer(gl_ctx)
+        try:
+            gl_ctx.make_current()
+            con.free()
+            gl_ctx.free()
+        except Exception:  # like robosuite: a finaliser must not raise (e.g. at interpreter exit)
+            pass
+        finally:
+            restore()
+
+    free_in_own_context._camvla_guard = True
+    MjRenderContext.__del__ = free_in_own_context
+
+
+def _current_egl_context_restorer(freed_gl_ctx):
+    """A callable that makes the EGL context current before the free current again (no-op otherwise)."""
+    import sys
+
+    egl_module = sys.modules.get("robosuite.renderers.context.egl_context")
+    freed = getattr(freed_gl_ctx, "_context", None)
+    if egl_module is None or freed is None:
+        return lambda: None
+    EGL = egl_module.EGL
+    previous = EGL.eglGetCurrentContext()
+    if not previous or previous.address == freed.address:
+        return lambda: None
+    return lambda: EGL.eglMakeCurrent(egl_module.EGL_DISPLAY, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, previous)
+
+
 class CameraRig:
     """The world-fixed cameras of a robosuite env, movable in place and kept moved across resets.
 
@@ -295,6 +344,7 @@ class CameraRig:
     """
 
     def __init__(self, rs_env):
+        guard_render_context_teardown()
         self.rs_env = rs_env
         model = rs_env.sim.model
         #: ``name -> (cam_pos, R_mujoco, fovy)`` as the task built each camera.

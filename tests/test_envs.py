@@ -275,6 +275,32 @@ def test_camera_move_survives_hard_reset_and_handles_stay_valid():
     env.close()
 
 
+def test_freeing_one_env_leaves_the_other_rendering():
+    """robosuite frees a dropped env's GL objects in the *current* context, which deleted the survivor's
+    framebuffer (near-white frames, empty segmentation: a flaky CI failure). Drop one env and
+    hard-reset another while the survivor's context is current: its frames stay exactly the same."""
+    import gc
+
+    survivor = camvla_suite.make_env("Lift", image_size=48)
+    survivor.reset(seed=2)
+    adapter = survivor.unwrapped
+    reference = adapter.render_camera("agentview"), adapter.render_camera("agentview", segmentation=True)
+    assert (reference[1][..., 0] == MJOBJ_GEOM).mean() > 0.5  # a real scene, not a blank frame
+    dropped = camvla_suite.make_env("Lift", image_size=48)
+    rebuilt = camvla_suite.make_env("Lift", image_size=48, hard_reset=True)
+    for env in (dropped, rebuilt):
+        env.reset(seed=0)
+    adapter.render_camera("agentview")  # the survivor's context is current when the others free theirs
+    dropped.close()
+    del dropped
+    gc.collect()
+    rebuilt.reset(seed=1)  # robosuite destroys the old simulation and its render context
+    for segmentation, expected in zip((False, True), reference, strict=True):
+        np.testing.assert_array_equal(adapter.render_camera("agentview", segmentation=segmentation), expected)
+    rebuilt.close()
+    survivor.close()
+
+
 def test_object_state_is_optional_and_hand_eye_never_observed():
     env = camvla_suite.make_env("Lift", image_size=32, object_obs=True)
     obs, info = env.reset(seed=0)

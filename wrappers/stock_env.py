@@ -27,7 +27,13 @@ import gymnasium as gym
 import numpy as np
 
 from camvla_suite import geometry
-from camvla_suite.adapter import camera_pose, check_supported, controller_base_pose, input_ref_frame
+from camvla_suite.adapter import (
+    camera_pose,
+    check_supported,
+    controller_base_pose,
+    guard_render_context_teardown,
+    input_ref_frame,
+)
 
 log = logging.getLogger(__name__)
 
@@ -76,6 +82,7 @@ class LiveFrames:
 
     def __init__(self, rs_env, camera: str | None = None):
         check_supported(rs_env, ref_frames=("base", "world"))
+        guard_render_context_teardown()
         self.rs_env = rs_env
         names = list(getattr(rs_env, "camera_names", None) or [])
         self.camera = camera or (names[0] if names else "agentview")
