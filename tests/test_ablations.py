@@ -96,14 +96,14 @@ def test_a_cluster_launcher_is_a_config_change():
 
 @pytest.mark.robosuite
 @pytest.mark.parametrize("ablation", ABLATIONS)
-def test_every_ablation_runs_in_debug(ablation, tmp_path):
+def test_every_ablation_runs_in_debug(ablation, tmp_path, debug_lift_data):
     """The ablation's config with its first job's overrides, in debug sizes, end to end."""
     job = sweep(ablation)[0]
     if ablation == "multitask":  # the Lift job is every other test's; this one collects Door's demos
         job = ["env=Door", "policy=camvla"]
     # weights=null: the eval-only ablations' runs to evaluate (outputs/bc/...) do not exist here
     overrides = [f"ablation={ablation}", *job, "eval.workers=1", "train.steps=2", "weights=null"]
-    proc = run_bc(tmp_path, *overrides)
+    proc = run_bc(tmp_path, *overrides, data=None if ablation == "multitask" else debug_lift_data)
     overrides += ["debug=smoke", f"out_root={tmp_path / 'runs'}", f"data.path={tmp_path / 'data' / 'lift.hdf5'}"]
     cfg = compose_job(ablation, overrides[1:])
     name = run_folder(cfg, "smoke")[1]  # debug sizes do not rename the run
@@ -113,13 +113,13 @@ def test_every_ablation_runs_in_debug(ablation, tmp_path):
 
 
 @pytest.mark.robosuite
-def test_variants_multirun_trains_once_per_recipe_and_skips_finished_runs(tmp_path):
+def test_variants_multirun_trains_once_per_recipe_and_skips_finished_runs(tmp_path, debug_lift_data):
     """``-m ablation=variants`` in debug: CamVLA-dagger and -ddagger take CamVLA's and CamVLA-star's
     weights (bit-identical, execution options changed); a second sweep does nothing."""
     import torch
 
     args = ["-m", "ablation=variants", "eval.workers=1", "train.steps=2", f"hydra.sweep.dir={tmp_path / 'sweep'}"]
-    run_bc(tmp_path, *args)
+    run_bc(tmp_path, *args, data=debug_lift_data)
     runs = tmp_path / "runs" / "Lift_Panda"
     for reused, source in (("camvla_dagger", "camvla"), ("camvla_ddagger", "camvla_star")):
         info = json.loads((runs / reused / "run.json").read_text())
@@ -156,9 +156,9 @@ def test_training_recipe_ignores_execution_options_only():
 
 
 @pytest.mark.robosuite
-def test_weights_of_another_recipe_are_refused_naming_the_difference(tmp_path):
+def test_weights_of_another_recipe_are_refused_naming_the_difference(tmp_path, debug_lift_data):
     """weights=<run> evaluates a finished run's weights only if it was trained with this recipe."""
-    run_bc(tmp_path, "policy=baseline", "train.steps=2", "eval.workers=1")
+    run_bc(tmp_path, "policy=baseline", "train.steps=2", "eval.workers=1", data=debug_lift_data)
     runs = tmp_path / "runs" / "Lift_Panda"
     proc = run_bc(tmp_path, "policy=camvla", f"weights={runs / 'baseline'}", "train.steps=2", check=False)
     assert proc.returncode != 0

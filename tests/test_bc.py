@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -14,7 +15,13 @@ sys.path.insert(0, str(ROOT / "experiments"))
 import bc  # noqa: E402
 
 
-def run_bc(tmp_path: Path, *overrides: str, check: bool = True) -> subprocess.CompletedProcess:
+def run_bc(
+    tmp_path: Path, *overrides: str, check: bool = True, data: Path | None = None
+) -> subprocess.CompletedProcess:
+    """``bc.py debug=smoke`` in ``tmp_path`` (runs in ``runs/``, demos ``data/lift.hdf5``); ``data``: a
+    folder of ready demos and views (the ``debug_lift_data`` fixture) copied to ``data/`` first."""
+    if data is not None:
+        shutil.copytree(data, tmp_path / "data", dirs_exist_ok=True)
     cmd = [
         sys.executable,
         str(ROOT / "experiments" / "bc.py"),
@@ -98,8 +105,8 @@ def test_bc_debug_runs_end_to_end_and_resumes(tmp_path):
 
 
 @pytest.mark.robosuite
-def test_bc_debug_baseline(tmp_path):
-    proc = run_bc(tmp_path, "policy=baseline", "train.steps=2")
+def test_bc_debug_baseline(tmp_path, debug_lift_data):
+    proc = run_bc(tmp_path, "policy=baseline", "train.steps=2", data=debug_lift_data)
     assert "| baseline | none |" in proc.stdout
 
 
