@@ -59,7 +59,6 @@ from __future__ import annotations
 import collections
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -78,6 +77,7 @@ from policies.encoders import (
     MeanPool,
     SpatialSoftmax,
     TextEncoder,
+    atomic_torch_save,
     build_image_encoder,
     mlp,
     random_shift,
@@ -265,25 +265,6 @@ def compute_normalization(
 # --------------------------------------------------------------------------------------------------
 # Policy
 # --------------------------------------------------------------------------------------------------
-
-
-def atomic_torch_save(obj: Any, path: str | os.PathLike) -> None:
-    """``torch.save`` to a temporary file in ``path``'s folder, fsync, then ``os.replace``.
-
-    A crash leaves either the old file or the new one, never half a file.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 class CamVLALite(nn.Module):

@@ -26,6 +26,7 @@ import os
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -269,16 +270,19 @@ def _minilm_model():
 def minilm_encode(texts: list[str]) -> torch.Tensor:
     """all-MiniLM-L6-v2 embeddings (N, 384), float32 on the CPU, unit norm; through the disk cache."""
     texts = list(texts)
-    files = [_text_cache_file(t) for t in texts]
-    found = {t: _read_cached(f) for t, f in zip(texts, files, strict=True)}
-    missing = list(dict.fromkeys(t for t, v in found.items() if v is None))
+    files = _text_cache_files(dict.fromkeys(texts))
+    found = {text: _read_cached(path) for text, path in files.items()}
+    missing = [text for text, vector in found.items() if vector is None]
     if missing:
         model = _minilm_model()
         with torch.no_grad():
             emb = model.encode(missing, convert_to_tensor=True, show_progress_bar=False).detach().float().cpu()
         for text, vector in zip(missing, emb, strict=True):
             found[text] = vector
-            _write_cached(_text_cache_file(text), vector)
+            try:
+                atomic_torch_save(vector.clone(), files[text])
+            except OSError:  # a cache that cannot be written is skipped, not an error
+                pass
     return torch.stack([found[t] for t in texts])
 
 
@@ -287,15 +291,17 @@ def text_cache_dir() -> Path:
     return Path(os.environ.get(TEXT_CACHE_ENV_VAR) or "~/.cache/camvla_suite/minilm").expanduser()
 
 
-def _text_cache_file(text: str) -> Path:
+def _text_cache_files(texts) -> dict[str, Path]:
+    """text -> its cache file, keyed by the text and the installed package's version."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
         package = version(MINILM_PACKAGE)
     except PackageNotFoundError:
         package = "absent"  # nothing is cached without the package: the encoder raises first
-    key = hashlib.sha256(f"{MINILM_PACKAGE}=={package}\n{text}".encode()).hexdigest()
-    return text_cache_dir() / f"{key[:32]}.pt"
+    folder = text_cache_dir()
+    keys = {t: hashlib.sha256(f"{MINILM_PACKAGE}=={package}\n{t}".encode()).hexdigest() for t in texts}
+    return {t: folder / f"{key[:32]}.pt" for t, key in keys.items()}
 
 
 def _read_cached(path: Path) -> torch.Tensor | None:
@@ -306,19 +312,23 @@ def _read_cached(path: Path) -> torch.Tensor | None:
     return vector if isinstance(vector, torch.Tensor) and vector.shape == (MINILM_DIM,) else None
 
 
-def _write_cached(path: Path, vector: torch.Tensor) -> None:
-    """Atomic (write, then rename); a cache that cannot be written is skipped, not an error."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    except OSError:
-        return
+def atomic_torch_save(obj: Any, path: str | os.PathLike) -> None:
+    """``torch.save`` to a temporary file in ``path``'s folder, fsync, then ``os.replace``.
+
+    A crash leaves either the old file or the new one, never half a file.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            torch.save(vector.clone(), f)
+            torch.save(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, path)
-    except OSError:
+    except BaseException:
         Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 class InstructionEmbedding(nn.Module):

@@ -618,10 +618,11 @@ def test_minilm_embeddings_offline(monkeypatch, tmp_path):
     monkeypatch.setattr(encoders, "_minilm_model", lambda: pytest.fail("the disk cache should have answered"))
     again = encoders.minilm_encode([texts[2], texts[0], texts[2]])
     assert torch.equal(again, torch.stack([emb[texts[2]], emb[texts[0]], emb[texts[2]]]))
-    encoders._text_cache_file(texts[1]).write_bytes(b"half a file")
+    corrupt = encoders._text_cache_files([texts[1]])[texts[1]]
+    corrupt.write_bytes(b"half a file")
     monkeypatch.setattr(encoders, "_minilm_model", model)
     torch.testing.assert_close(encoders.minilm_encode([texts[1]])[0], emb[texts[1]], atol=1e-5, rtol=0)
-    assert torch.load(encoders._text_cache_file(texts[1]), weights_only=True).shape == (MINILM_DIM,)  # rewritten
+    assert torch.load(corrupt, weights_only=True).shape == (MINILM_DIM,)  # rewritten
 
 
 # --------------------------------------------------------------------------------------------------
