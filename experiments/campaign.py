@@ -1,0 +1,253 @@
+"""Run a long compute plan job by job, across sessions that each end before the plan does.
+
+A campaign file (YAML, ``experiments/campaigns/*.yaml``) lists jobs in the order they should run.
+Each job is one command of an experiment script that is idempotent by itself: ``bc.py`` keeps a
+finished seed and resumes an interrupted one, ``ppo_finetune.py resume=true`` continues a killed
+run. So a campaign killed at any point and started again does only what is missing:
+
+    python experiments/campaign.py experiments/campaigns/ppo_lift.yaml            # run what is missing
+    python experiments/campaign.py experiments/campaigns/ppo_lift.yaml --status   # what is done, what is left
+    nohup nice -n 19 python experiments/campaign.py <file> > /tmp/campaign.out 2>&1 &
+
+What the runner adds to the scripts' own resume:
+
+- **A frozen copy of the code.** The jobs run the scripts of ``git archive <commit>`` (HEAD by
+  default) unpacked in ``outputs/campaign/trees/<commit>/``, with the repository root as the working
+  directory (so ``data/`` and ``outputs/`` are the repository's). Editing or checking out the working
+  tree during a campaign of many hours changes no running job. ``--live`` runs the working tree.
+- **Skips** a job whose ``done`` file exists (a file its script writes only when it has finished).
+- **Archives** after every job that ran (``experiments/archive.py save`` of the campaign's
+  ``archive`` folders), so a finished run is in ``reports/runs/`` before the next job starts.
+- **Records** one JSON line per job in ``outputs/campaign/<campaign>/jobs.jsonl``: command, commit,
+  start, wall seconds, exit code; each job's output goes to ``.../logs/<job>.log``.
+- **Stops** at the first job that fails, with its exit code.
+
+Campaign file::
+
+    archive: [outputs/competence, outputs/ppo]   # archive.py save after each job (optional)
+    env: {MUJOCO_GL: egl}                         # for every job (optional)
+    jobs:
+      - name: bc_camvla_seed1                     # unique; [A-Za-z0-9_.-]
+        run: bc.py env=Lift policy=camvla "seeds=[0,1]" out_root=outputs/competence
+        done: outputs/competence/Lift_Panda/camvla/seed1/run.json
+        env: {OMP_NUM_THREADS: "1"}               # this job only (optional)
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+STATE = ROOT / "outputs" / "campaign"
+JOB_KEYS = {"name", "run", "done", "env"}
+FILE_KEYS = {"archive", "env", "jobs"}
+NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+@dataclass(frozen=True)
+class Job:
+    name: str
+    script: str  # relative to experiments/
+    args: tuple[str, ...]
+    done: str | None = None  # relative to the repository root
+    env: dict[str, str] = field(default_factory=dict)
+
+    def is_done(self, root: Path) -> bool:
+        return self.done is not None and (root / self.done).is_file()
+
+
+@dataclass(frozen=True)
+class Campaign:
+    name: str
+    jobs: tuple[Job, ...]
+    archive: tuple[str, ...] = ()
+    env: dict[str, str] = field(default_factory=dict)
+
+
+def _env_map(value: object, where: str) -> dict[str, str]:
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ValueError(f"{where}: env must be a mapping of variable -> value, got {value!r}")
+    return {str(k): str(v) for k, v in value.items()}
+
+
+def load_campaign(path: Path, scripts: Path = ROOT / "experiments") -> Campaign:
+    """Parse and check a campaign file; every error names the file, the job and the bad value."""
+    spec = yaml.safe_load(Path(path).read_text()) or {}
+    if not isinstance(spec, dict) or not isinstance(spec.get("jobs"), list) or not spec["jobs"]:
+        raise ValueError(f"{path}: needs a non-empty list under 'jobs'")
+    unknown = set(spec) - FILE_KEYS
+    if unknown:
+        raise ValueError(f"{path}: unknown keys {sorted(unknown)} (allowed: {sorted(FILE_KEYS)})")
+    jobs, seen = [], set()
+    for i, entry in enumerate(spec["jobs"]):
+        where = f"{path}: job {i}"
+        if not isinstance(entry, dict):
+            raise ValueError(f"{where}: must be a mapping with 'name' and 'run', got {entry!r}")
+        unknown = set(entry) - JOB_KEYS
+        if unknown:
+            raise ValueError(f"{where}: unknown keys {sorted(unknown)} (allowed: {sorted(JOB_KEYS)})")
+        name = str(entry.get("name", ""))
+        if not NAME.match(name):
+            raise ValueError(f"{where}: name {name!r} must be non-empty and use only [A-Za-z0-9_.-]")
+        if name in seen:
+            raise ValueError(f"{where}: name {name!r} is used twice")
+        seen.add(name)
+        words = shlex.split(str(entry.get("run", "")))
+        if not words or not words[0].endswith(".py"):
+            raise ValueError(
+                f"{where} ({name}): run must start with a script of experiments/, got {entry.get('run')!r}"
+            )
+        if not (scripts / words[0]).is_file():
+            raise ValueError(f"{where} ({name}): there is no {scripts / words[0]}")
+        done = entry.get("done")
+        jobs.append(
+            Job(name, words[0], tuple(words[1:]), str(done) if done else None, _env_map(entry.get("env"), where))
+        )
+    archive = spec.get("archive") or []
+    if not isinstance(archive, list):
+        raise ValueError(f"{path}: archive must be a list of folders under outputs/, got {archive!r}")
+    return Campaign(Path(path).stem, tuple(jobs), tuple(map(str, archive)), _env_map(spec.get("env"), str(path)))
+
+
+def frozen_tree(commit: str, root: Path = ROOT, state: Path = STATE) -> tuple[Path, str]:
+    """``git archive`` of ``commit`` unpacked once under ``state/trees/<sha>`` (atomically); returns (tree, sha)."""
+    sha = subprocess.run(
+        ["git", "rev-parse", "--verify", f"{commit}^{{commit}}"], cwd=root, capture_output=True, text=True
+    )
+    if sha.returncode != 0:
+        raise ValueError(f"--commit {commit!r} is not a commit of {root}: {sha.stderr.strip()}")
+    sha = sha.stdout.strip()[:12]
+    tree = state / "trees" / sha
+    if tree.is_dir():
+        return tree, sha
+    tree.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{sha}.", dir=tree.parent))
+    try:
+        with tempfile.TemporaryFile() as tar:
+            subprocess.run(["git", "archive", "--format=tar", sha], cwd=root, stdout=tar, check=True)
+            tar.seek(0)
+            with tarfile.open(fileobj=tar) as tf:
+                tf.extractall(tmp, filter="data")
+        tmp.rename(tree)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return tree, sha
+
+
+def _history(log_path: Path) -> dict[str, dict]:
+    """The last record of every job in ``jobs.jsonl``."""
+    last: dict[str, dict] = {}
+    if log_path.is_file():
+        for line in log_path.read_text().splitlines():
+            if line.strip():
+                record = json.loads(line)
+                last[record["job"]] = record
+    return last
+
+
+def status_lines(campaign: Campaign, root: Path = ROOT, state: Path = STATE) -> list[str]:
+    history = _history(state / campaign.name / "jobs.jsonl")
+    lines = [f"campaign {campaign.name}: {sum(j.is_done(root) for j in campaign.jobs)}/{len(campaign.jobs)} done"]
+    for job in campaign.jobs:
+        mark = "done " if job.is_done(root) else "to do"
+        record = history.get(job.name)
+        last = ""
+        if record:
+            last = f"  (last run {record['start']}, {record['wall_s'] / 60:.1f} min, exit {record['returncode']})"
+        lines.append(f"  [{mark}] {job.name}{last}")
+    return lines
+
+
+def run_campaign(
+    campaign: Campaign,
+    tree: Path,
+    commit: str,
+    root: Path = ROOT,
+    state: Path = STATE,
+    only: set[str] | None = None,
+) -> int:
+    """Run the jobs that are not done, in order; 0 when all ran or were done, else the failing exit code."""
+    if only:
+        missing = only - {j.name for j in campaign.jobs}
+        if missing:
+            raise ValueError(f"--only: no job named {sorted(missing)} in campaign {campaign.name}")
+    folder = state / campaign.name
+    (folder / "logs").mkdir(parents=True, exist_ok=True)
+    for job in campaign.jobs:
+        if only and job.name not in only:
+            continue
+        if job.is_done(root):
+            print(f"[campaign] {job.name}: done ({job.done}), skipped", flush=True)
+            continue
+        env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), **campaign.env, **job.env}
+        env["PYTHONPATH"] = os.pathsep.join([str(tree), *filter(None, [os.environ.get("PYTHONPATH")])])
+        cmd = [sys.executable, str(tree / "experiments" / job.script), *job.args]
+        start = dt.datetime.now().isoformat(timespec="seconds")
+        print(f"[campaign] {start} {job.name}: {shlex.join(cmd)}", flush=True)
+        t0 = time.monotonic()
+        with open(folder / "logs" / f"{job.name}.log", "a") as out:
+            out.write(f"\n===== {start} commit {commit}: {shlex.join(cmd)}\n")
+            out.flush()
+            code = subprocess.run(cmd, cwd=root, env=env, stdout=out, stderr=subprocess.STDOUT).returncode
+        wall = time.monotonic() - t0
+        record = {"job": job.name, "commit": commit, "start": start, "wall_s": round(wall, 1), "returncode": code}
+        record["command"] = shlex.join([job.script, *job.args])
+        with open(folder / "jobs.jsonl", "a") as f:
+            f.write(json.dumps(record) + "\n")
+        print(f"[campaign] {job.name}: exit {code} after {wall / 60:.1f} min", flush=True)
+        if campaign.archive:  # what finished is kept in git (reports/runs/) even when the job failed later on
+            saved = subprocess.run(
+                [sys.executable, str(root / "experiments" / "archive.py"), "save", *campaign.archive], cwd=root
+            )
+            if saved.returncode != 0:
+                print(
+                    f"[campaign] warning: archive.py save exited {saved.returncode}; the run is not archived",
+                    flush=True,
+                )
+        if code != 0:
+            print(f"[campaign] stopped: {job.name} failed (log: {folder / 'logs' / (job.name + '.log')})", flush=True)
+            return code
+        if job.done and not job.is_done(root):
+            print(f"[campaign] stopped: {job.name} exited 0 but did not write {job.done}", flush=True)
+            return 1
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("file", type=Path, help="campaign YAML (experiments/campaigns/)")
+    parser.add_argument("--status", action="store_true", help="list the jobs, done or to do, and exit")
+    parser.add_argument("--only", nargs="+", metavar="JOB", help="run only these jobs (in the file's order)")
+    parser.add_argument("--commit", default="HEAD", help="the commit whose code the jobs run (default HEAD)")
+    parser.add_argument("--live", action="store_true", help="run the working tree instead of a frozen commit")
+    args = parser.parse_args(argv)
+    campaign = load_campaign(args.file)
+    if args.status:
+        print("\n".join(status_lines(campaign)))
+        return 0
+    if args.live:
+        tree, commit = ROOT, "live"
+    else:
+        tree, commit = frozen_tree(args.commit)
+    return run_campaign(campaign, tree, commit, only=set(args.only) if args.only else None)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

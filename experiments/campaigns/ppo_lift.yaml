@@ -1,0 +1,76 @@
+# Issue 12 on Lift / Panda: the competent BC policies (3 seeds per frame) and residual PPO on each,
+# 200k env steps under the hard-view curriculum, plus the from-scratch reference. Camera frame first
+# (the goal is stated there), then the base frame. About 25 h on the 2-core development CPU (fp32):
+# a CamVLA BC seed ~2.2 h, a baseline seed ~1.7 h, a PPO seed ~2 h of training + evaluations.
+#   python experiments/campaign.py experiments/campaigns/ppo_lift.yaml [--status]
+# then: python experiments/report.py --bc outputs/competence --competence outputs/competence --out reports
+archive: [outputs/competence, outputs/ppo]
+env: {MUJOCO_GL: egl}
+jobs:
+  - name: bc_camvla_seed0
+    run: bc.py env=Lift policy=camvla "seeds=[0]" eval.episodes=20 out_root=outputs/competence eval.progress=false
+    done: outputs/competence/Lift_Panda/camvla/seed0/run.json
+  - name: ppo_camera_seed0
+    run: >-
+      ppo_finetune.py env=Lift action_frame=camera seed=0 init=outputs/competence/Lift_Panda/camvla/seed0/train/policy.pt
+      ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
+      ppo.progress_bar=false eval.progress=false
+    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed0/eval_after/results.json
+    env: {OMP_NUM_THREADS: "1"}
+  - name: bc_camvla_seed1
+    run: bc.py env=Lift policy=camvla "seeds=[0,1]" eval.episodes=20 out_root=outputs/competence eval.progress=false
+    done: outputs/competence/Lift_Panda/camvla/seed1/run.json
+  - name: ppo_camera_seed1
+    run: >-
+      ppo_finetune.py env=Lift action_frame=camera seed=1 init=outputs/competence/Lift_Panda/camvla/seed1/train/policy.pt
+      ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
+      ppo.progress_bar=false eval.progress=false
+    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed1/eval_after/results.json
+    env: {OMP_NUM_THREADS: "1"}
+  - name: bc_camvla_seed2
+    run: bc.py env=Lift policy=camvla "seeds=[0,1,2]" eval.episodes=20 out_root=outputs/competence eval.progress=false
+    done: outputs/competence/Lift_Panda/camvla/seed2/run.json
+  - name: ppo_camera_seed2
+    run: >-
+      ppo_finetune.py env=Lift action_frame=camera seed=2 init=outputs/competence/Lift_Panda/camvla/seed2/train/policy.pt
+      ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
+      ppo.progress_bar=false eval.progress=false
+    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed2/eval_after/results.json
+    env: {OMP_NUM_THREADS: "1"}
+  - name: bc_baseline_seed0
+    run: bc.py env=Lift policy=baseline "seeds=[0]" eval.episodes=20 out_root=outputs/competence eval.progress=false
+    done: outputs/competence/Lift_Panda/baseline/seed0/run.json
+  - name: ppo_base_seed0
+    run: >-
+      ppo_finetune.py env=Lift action_frame=base seed=0 init=outputs/competence/Lift_Panda/baseline/seed0/train/policy.pt
+      ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
+      ppo.progress_bar=false eval.progress=false
+    done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed0/eval_after/results.json
+    env: {OMP_NUM_THREADS: "1"}
+  - name: bc_baseline_seed1
+    run: bc.py env=Lift policy=baseline "seeds=[0,1]" eval.episodes=20 out_root=outputs/competence eval.progress=false
+    done: outputs/competence/Lift_Panda/baseline/seed1/run.json
+  - name: ppo_base_seed1
+    run: >-
+      ppo_finetune.py env=Lift action_frame=base seed=1 init=outputs/competence/Lift_Panda/baseline/seed1/train/policy.pt
+      ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
+      ppo.progress_bar=false eval.progress=false
+    done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed1/eval_after/results.json
+    env: {OMP_NUM_THREADS: "1"}
+  - name: bc_baseline_seed2
+    run: bc.py env=Lift policy=baseline "seeds=[0,1,2]" eval.episodes=20 out_root=outputs/competence eval.progress=false
+    done: outputs/competence/Lift_Panda/baseline/seed2/run.json
+  - name: ppo_base_seed2
+    run: >-
+      ppo_finetune.py env=Lift action_frame=base seed=2 init=outputs/competence/Lift_Panda/baseline/seed2/train/policy.pt
+      ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
+      ppo.progress_bar=false eval.progress=false
+    done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed2/eval_after/results.json
+    env: {OMP_NUM_THREADS: "1"}
+  - name: ppo_scratch_base_seed0
+    run: >-
+      ppo_finetune.py env=Lift action_frame=base seed=0 init=none
+      ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
+      ppo.progress_bar=false eval.progress=false
+    done: outputs/ppo/Lift_Panda/base_scratch_hardviews/seed0/eval_after/results.json
+    env: {OMP_NUM_THREADS: "1"}
