@@ -9,6 +9,10 @@ run. So a campaign killed at any point and started again does only what is missi
     python experiments/campaign.py experiments/campaigns/ppo_lift.yaml --status   # what is done, what is left
     nohup nice -n 19 python experiments/campaign.py <file> > /tmp/campaign.out 2>&1 &
 
+Two campaigns side by side on 2 cores: give the one that matters a lower nice value (say 5, the
+other 19). At equal priority a 2-thread BC training next to another job ran at 1.31-1.36 s per
+step, at nice 5 against 19 at 0.70 s (alone about 0.5 s): each of its threads waits for the other.
+
 What the runner adds to the scripts' own resume:
 
 - **A frozen copy of the code.** The jobs run the scripts of ``git archive <commit>`` (HEAD by
