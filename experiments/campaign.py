@@ -29,7 +29,7 @@ What the runner adds to the scripts' own resume:
 Campaign file::
 
     archive: [outputs/competence, outputs/ppo]   # archive.py save after each job (optional)
-    env: {MUJOCO_GL: egl}                         # for every job (optional)
+    env: {OMP_NUM_THREADS: "1"}                  # for every job (optional)
     jobs:
       - name: bc_camvla_seed1                     # unique; [A-Za-z0-9_.-]
         run: bc.py env=Lift policy=camvla "seeds=[0,1]" out_root=outputs/competence
@@ -200,7 +200,7 @@ def run_campaign(
         if job.is_done(root):
             print(f"[campaign] {job.name}: done ({job.done}), skipped", flush=True)
             continue
-        env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), **campaign.env, **job.env}
+        env = {**os.environ, **campaign.env, **job.env}  # the scripts default MUJOCO_GL=egl themselves
         env["PYTHONPATH"] = os.pathsep.join([str(tree), *filter(None, [os.environ.get("PYTHONPATH")])])
         cmd = [sys.executable, str(tree / "experiments" / job.script), *job.args]
         start = dt.datetime.now().isoformat(timespec="seconds")

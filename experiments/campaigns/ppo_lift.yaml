@@ -5,7 +5,6 @@
 #   python experiments/campaign.py experiments/campaigns/ppo_lift.yaml [--status]
 # then: python experiments/report.py --bc outputs/competence --competence outputs/competence --out reports
 archive: [outputs/competence, outputs/ppo]
-env: {MUJOCO_GL: egl}
 jobs:
   - name: bc_camvla_seed0
     run: bc.py env=Lift policy=camvla "seeds=[0]" eval.episodes=20 out_root=outputs/competence eval.progress=false

@@ -5,7 +5,6 @@
 # pose on Lift. The pages: python experiments/report.py --bc outputs/competence --out reports
 #   python experiments/campaign.py experiments/campaigns/tables.yaml [--status]
 archive: [outputs/competence]
-env: {MUJOCO_GL: egl}
 jobs:
   - name: state_Lift
     run: >-
