@@ -149,7 +149,11 @@ def frozen_tree(commit: str, root: Path = ROOT, state: Path = STATE) -> tuple[Pa
             tar.seek(0)
             with tarfile.open(fileobj=tar) as tf:
                 tf.extractall(tmp, filter="data")
-        tmp.rename(tree)
+        try:
+            tmp.rename(tree)
+        except OSError:
+            if not tree.is_dir():  # a concurrent campaign unpacking the same commit got there first: use its tree
+                raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return tree, sha

@@ -120,6 +120,28 @@ def test_frozen_tree_is_the_commit_not_the_working_tree(tmp_path: Path):
         campaign.frozen_tree("nosuch", root=repo, state=tmp_path / "state")
 
 
+def test_frozen_tree_tolerates_a_concurrent_unpack(tmp_path: Path, monkeypatch):
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-C", str(repo)]
+    subprocess.run([*git, "init", "-q"], check=True)
+    (repo / "f.txt").write_text("committed")
+    subprocess.run([*git, "add", "f.txt"], check=True)
+    subprocess.run([*git, "commit", "-q", "-m", "c"], check=True)
+    real_mkdtemp = campaign.tempfile.mkdtemp
+
+    def other_campaign_wins(prefix, dir):  # the other campaign finishes its unpack while this one extracts
+        winner = Path(dir) / prefix.strip(".")
+        winner.mkdir()
+        (winner / "f.txt").write_text("committed")
+        return real_mkdtemp(prefix=prefix, dir=dir)
+
+    monkeypatch.setattr(campaign.tempfile, "mkdtemp", other_campaign_wins)
+    tree, _ = campaign.frozen_tree("HEAD", root=repo, state=tmp_path / "state")
+    assert (tree / "f.txt").read_text() == "committed"
+    assert [p.name for p in tree.parent.iterdir()] == [tree.name]  # its own copy was cleaned up
+
+
 def test_the_shipped_campaigns_parse():
     files = sorted((campaign.ROOT / "experiments" / "campaigns").glob("*.yaml"))
     assert files
