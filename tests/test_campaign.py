@@ -104,7 +104,8 @@ def test_only_names_unknown_jobs(root: Path):
         campaign.run_campaign(plan, tree=root, commit="x", root=root, state=root / "state", only={"z"})
 
 
-def test_frozen_tree_is_the_commit_not_the_working_tree(tmp_path: Path):
+def _one_commit_repo(tmp_path: Path) -> Path:
+    """A git repository whose one commit holds ``f.txt`` = "committed"."""
     repo = tmp_path / "repo"
     repo.mkdir()
     git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-C", str(repo)]
@@ -112,6 +113,11 @@ def test_frozen_tree_is_the_commit_not_the_working_tree(tmp_path: Path):
     (repo / "f.txt").write_text("committed")
     subprocess.run([*git, "add", "f.txt"], check=True)
     subprocess.run([*git, "commit", "-q", "-m", "c"], check=True)
+    return repo
+
+
+def test_frozen_tree_is_the_commit_not_the_working_tree(tmp_path: Path):
+    repo = _one_commit_repo(tmp_path)
     (repo / "f.txt").write_text("edited after")
     tree, sha = campaign.frozen_tree("HEAD", root=repo, state=tmp_path / "state")
     assert (tree / "f.txt").read_text() == "committed" and len(sha) == 12
@@ -121,13 +127,7 @@ def test_frozen_tree_is_the_commit_not_the_working_tree(tmp_path: Path):
 
 
 def test_frozen_tree_tolerates_a_concurrent_unpack(tmp_path: Path, monkeypatch):
-    repo = tmp_path / "repo"
-    repo.mkdir()
-    git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-C", str(repo)]
-    subprocess.run([*git, "init", "-q"], check=True)
-    (repo / "f.txt").write_text("committed")
-    subprocess.run([*git, "add", "f.txt"], check=True)
-    subprocess.run([*git, "commit", "-q", "-m", "c"], check=True)
+    repo = _one_commit_repo(tmp_path)
     real_mkdtemp = campaign.tempfile.mkdtemp
 
     def other_campaign_wins(prefix, dir):  # the other campaign finishes its unpack while this one extracts
