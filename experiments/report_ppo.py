@@ -27,6 +27,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from matplotlib.ticker import FuncFormatter
 
 sys.path.insert(0, str(Path(__file__).parent))
 import report_ablations as ablations  # noqa: E402
@@ -188,6 +189,21 @@ def _tests(entries: list[dict], seen: bool) -> str:
     return text
 
 
+def _minutes_cell(minutes: list[float]) -> str:
+    """Mean wall time per seed, with the range when seeds differ (cores shared by other jobs)."""
+    if not minutes:
+        return "n/a"
+    if len(minutes) == 1 or max(minutes) - min(minutes) < 1:
+        return f"{np.mean(minutes):.0f} min"
+    return f"{np.mean(minutes):.0f} min ({min(minutes):.0f}-{max(minutes):.0f})"
+
+
+def _steps_axis(ax) -> None:
+    """Env steps in thousands: 200,704 reads as 200k, not as a run-together 200000."""
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1000:g}k"))
+    ax.set_xlabel("env steps")
+
+
 def before_after_table(runs: dict[str, list[dict]]) -> str:
     header = [
         "run",
@@ -223,7 +239,7 @@ def before_after_table(runs: dict[str, list[dict]]) -> str:
                     f"{_failure_change(done, 'success_seen')}, {_failure_change(done, 'success_unseen')}",
                     _select_cell(done),
                     f"{steps:,}" if steps else "running",
-                    f"{np.mean(minutes):.0f} min" if minutes else "n/a",
+                    _minutes_cell(minutes),
                 ]
             )
             tests.append(f"- {label}: seen {_tests(done, True)}; unseen {_tests(done, False)}")
@@ -365,7 +381,7 @@ def plot_success(runs: dict[str, list[dict]], path: Path) -> Path:
                 ax.plot(steps, mean, "o-", color=f"C{i}", label=f"{name} (seeds: {len(entries)})")
                 ax.fill_between(steps, lo, hi, color=f"C{i}", alpha=0.2)
             ax.set_title(split.replace("_", " "))
-            ax.set_xlabel("env steps")
+            _steps_axis(ax)
             ax.set_ylabel("success (%), exploration off")
 
     return ablations.figure(path, 2, draw, "PPO fine-tuning: deterministic success vs env steps (mean, 95% band)")
@@ -394,7 +410,7 @@ def plot_diagnostics(runs: dict[str, list[dict]], path: Path) -> Path:
             if key == "ev_rollout":
                 ax.axhline(0.5, color="k", lw=0.8, ls="--")
                 ax.set_ylim(-1, 1)
-            ax.set_xlabel("env steps")
+            _steps_axis(ax)
             ax.set_ylabel(label)
 
     return ablations.figure(path, 3, draw, "PPO diagnostics per update (every seed)", width=4.5)
