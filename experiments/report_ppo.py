@@ -193,7 +193,7 @@ def _minutes_cell(minutes: list[float]) -> str:
     """Mean wall time per seed, with the range when seeds differ (cores shared by other jobs)."""
     if not minutes:
         return "n/a"
-    if len(minutes) == 1 or max(minutes) - min(minutes) < 1:
+    if max(minutes) - min(minutes) < 1:
         return f"{np.mean(minutes):.0f} min"
     return f"{np.mean(minutes):.0f} min ({min(minutes):.0f}-{max(minutes):.0f})"
 
