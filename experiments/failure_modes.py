@@ -1,4 +1,4 @@
-"""Why a Lift policy fails: replay evaluation episodes and measure the grasp (a diagnostic).
+"""Why a pick-and-place policy fails: replay evaluation episodes and measure the grasp (a diagnostic).
 
 Re-runs episodes of an evaluation (``results.json`` of ``evaluate.py``, ``bc.py`` or
 ``ppo_finetune.py``: same views, same placements, same policy) with a probe of the simulator state
@@ -8,13 +8,19 @@ after every step, and classifies each episode:
 - ``never_reached``: the gripper never came within 3 cm of the cube;
 - ``missed``: it reached the cube but the cube never rose 1 cm (a grasp that closed on air or
   pushed the cube);
-- ``slipped``: the cube rose at least 1 cm, then fell or stalled below the success height.
+- ``slipped``: the cube rose at least 1 cm, then fell or stalled below the success height (on
+  PickPlaceCan: the can did not end in its quadrant of the second bin);
+- ``not_released`` (PickPlaceCan only): the can ended in its quadrant, but the hand stayed within
+  robosuite's 4.2 cm of it (robosuite's success needs the hand gone).
+
+The grasped object is Lift's cube, Stack's red cube (``cubeA``) or PickPlaceCan's can.
 
 For every episode it also measures the **first grasp**: the gripper-to-cube offset (cm) at the
 first step the gripper command turns to closing, split into the component along the camera's ray
 to the cube (``depth_cm``, positive = the gripper beyond the cube, as seen from the camera) and the
 component across it (``lateral_cm``). A camera-frame policy whose failures sit at the extreme
 views with a large depth offset misjudges the cube's distance from the camera, not its direction.
+The final object position (``final_pos``, world m) and hand distance (``final_dist_cm``) are kept.
 
 Usage:
     python experiments/failure_modes.py --results <eval_dir>/results.json --policy <run>/train/policy.pt
@@ -22,7 +28,8 @@ Usage:
     # options: --episodes failed|all (default failed) --azimuths 65 70 ... --out DIR
 
 The replay is pixel-exact (same seeds, deterministic policy), so each replayed episode must end as
-recorded; a mismatch is reported (and counted) rather than hidden. Lift only: other tasks raise.
+recorded; a mismatch is reported (and counted) rather than hidden. Lift, Stack and PickPlaceCan:
+other tasks raise.
 Writes ``<out>/failure_modes.json`` (per episode) and ``<out>/failure_modes.md`` (per class and view).
 """
 
@@ -46,35 +53,51 @@ log = logging.getLogger("failure_modes")
 
 #: thresholds of the classes (metres)
 REACH_M, LIFT_M = 0.03, 0.01
-CLASSES = ("success", "never_reached", "missed", "slipped")
+CLASSES = ("success", "never_reached", "missed", "slipped", "not_released")
+
+#: Per task: the body id of the object the expert grasps, and (or None) whether an object position
+#: is where the task wants it (then a failure with the object there is ``not_released``).
+GRASPED = {
+    "Lift": (lambda rs: rs.cube_body_id, None),
+    "Stack": (lambda rs: rs.cubeA_body_id, None),
+    "PickPlaceCan": (lambda rs: rs.obj_body_id["Can"], lambda rs, pos: not rs.not_in_bin(pos, rs.object_id)),
+}
+
+
+def _check_task(task: str, where: str) -> None:
+    if task not in GRASPED:
+        raise ValueError(f"failure_modes measures the grasp of {sorted(GRASPED)}; {where} is {task!r}")
 
 
 class GraspProbe:
-    """An ``on_step`` probe of :func:`evaluation.rollout` for robosuite's Lift: cube, gripper, grasp."""
+    """An ``on_step`` probe of :func:`evaluation.rollout`: grasped object, gripper, first grasp."""
 
     def __init__(self, env):
         rs = env.unwrapped.rs_env
-        from robosuite.environments.manipulation.lift import Lift
-
-        if not isinstance(rs, Lift):
-            raise ValueError(f"failure_modes measures Lift's cube grasp; this env is {type(rs).__name__!r}")
-        self.rs = rs
+        # robosuite's task class, under the subclass the env factory may have made of it
+        task = next((c.__name__ for c in type(rs).__mro__ if c.__name__ in GRASPED), type(rs).__name__)
+        _check_task(task, "this env")
+        body_id, self._placed = GRASPED[task]
+        self.rs, self.body = rs, body_id(rs)
         self.site = rs.robots[0].eef_site_id["right"]
         self.z0 = None
         self.min_dist = np.inf
         self.max_rise = -np.inf
+        self.final_pos, self.final_dist = None, None
         self.grasp = None
         self.t = 0
 
     def cube(self) -> np.ndarray:
-        return np.array(self.rs.sim.data.body_xpos[self.rs.cube_body_id])
+        """The grasped object's position (world, m)."""
+        return np.array(self.rs.sim.data.body_xpos[self.body])
 
     def __call__(self, env, action, obs, info) -> None:
         self.t += 1
         cube, eef = self.cube(), np.array(self.rs.sim.data.site_xpos[self.site])
         if self.z0 is None:
             self.z0 = cube[2]
-        self.min_dist = min(self.min_dist, float(np.linalg.norm(eef - cube)))
+        self.final_pos, self.final_dist = cube, float(np.linalg.norm(eef - cube))
+        self.min_dist = min(self.min_dist, self.final_dist)
         self.max_rise = max(self.max_rise, float(cube[2] - self.z0))
         if self.grasp is None and float(action[-1]) > 0.0:  # robosuite: +1 closes the gripper
             T_world_cam = np.asarray(env.unwrapped.T_world_cam(), np.float64)
@@ -95,7 +118,10 @@ class GraspProbe:
             return "success"
         if self.min_dist > REACH_M:
             return "never_reached"
-        return "missed" if self.max_rise < LIFT_M else "slipped"
+        if self.max_rise < LIFT_M:
+            return "missed"
+        placed = self._placed is not None and self._placed(self.rs, self.final_pos)
+        return "not_released" if placed else "slipped"
 
 
 def load_policy(args):
@@ -118,8 +144,7 @@ def replay(args) -> list[dict]:
     from evaluation import EvalConfig, make_eval_env, rollout
 
     results = json.loads(Path(args.results).read_text())
-    if results["env"]["task"] != "Lift":
-        raise ValueError(f"failure_modes measures Lift's cube grasp; {args.results} is {results['env']['task']!r}")
+    _check_task(results["env"]["task"], str(args.results))
     fields = {f.name for f in dataclasses.fields(EvalConfig)}
     cfg = EvalConfig(**{**{k: v for k, v in results["config"].items() if k in fields}, "workers": 1, "out_dir": None})
     spec = EnvSpec(
@@ -163,6 +188,8 @@ def replay(args) -> list[dict]:
                 "class": probe.classify(out["success"]),
                 "min_dist_cm": 100 * probe.min_dist,
                 "max_rise_cm": 100 * probe.max_rise,
+                "final_pos": None if probe.final_pos is None else probe.final_pos.round(4).tolist(),
+                "final_dist_cm": None if probe.final_dist is None else 100 * probe.final_dist,
                 "grasp": probe.grasp,
             }
         )

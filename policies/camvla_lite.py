@@ -313,7 +313,7 @@ class CamVLALite(nn.Module):
             c.language, c.language_dim, c.instructions, text_encoder, instruction_cache
         )
         fused_dim = c.hidden[-1]
-        trunk_in = observation_dim + c.language_dim + c.proprio_dim
+        trunk_in = observation_dim + c.language_dim + c.proprio_dim + (3 if c.proprio_rotation == "matrix" else 0)
         self.trunk = mlp(trunk_in, c.hidden[:-1], fused_dim, final_activation=True)
         if c.action_head == "mse":
             self.action_head: nn.Module = MSEActionHead(fused_dim, c.chunk, c.head_hidden)
@@ -437,6 +437,15 @@ class CamVLALite(nn.Module):
             raise ValueError(f"object must be (B, {self.config.object_dim}) = ({b}, ...), got {tuple(obj.shape)}")
         return (obj - self.object_mean) / self.object_std
 
+    def _proprio_features(self, proprio: torch.Tensor) -> torch.Tensor:
+        """(B, P) proprio -> the trunk's proprio features: normalised, the hand's axis-angle (3:6)
+        replaced by its rotation matrix's first two columns for ``proprio_rotation="matrix"``."""
+        features = (proprio - self.proprio_mean) / self.proprio_std
+        if self.config.proprio_rotation == "axis_angle":
+            return features
+        R = axis_angle_to_matrix_torch(proprio[:, 3:6])
+        return torch.cat([features[:, :3], R[:, :, 0], R[:, :, 1], features[:, 6:]], dim=-1)
+
     def _network(self, batch: Mapping[str, Any], augment: bool) -> dict[str, torch.Tensor | None]:
         """One forward pass: normalised chunk, hand-eye, and the features that produced them.
 
@@ -460,7 +469,7 @@ class CamVLALite(nn.Module):
                 [
                     observation,
                     self.language(self._instructions(batch, b)),
-                    (proprio - self.proprio_mean) / self.proprio_std,
+                    self._proprio_features(proprio),
                 ],
                 dim=-1,
             )

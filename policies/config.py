@@ -53,6 +53,7 @@ POOLS = ("spatial_softmax", "mean")
 LANGUAGES = ("minilm", "learned")
 ACTION_HEADS = ("mse", "flow")
 HAND_EYE_REFRESH = ("chunk", "step", "episode")
+PROPRIO_ROTATIONS = ("axis_angle", "matrix")
 
 #: Keyword arguments of the five variants; everything else takes the dataclass defaults.
 PRESETS: dict[str, dict[str, Any]] = {
@@ -87,7 +88,7 @@ TRAINED_AS: dict[str, str] = {"camvla_dagger": "camvla", "camvla_ddagger": "camv
 
 #: Values of fields added after some runs were saved: what a saved config without the field was
 #: trained with (:meth:`PolicyConfig.from_saved`), where it differs from today's default.
-SAVED_BEFORE_FIELD: dict[str, Any] = {"aux_object": 0.0, "geo_rot_loss": "axis_angle"}
+SAVED_BEFORE_FIELD: dict[str, Any] = {"aux_object": 0.0, "geo_rot_loss": "axis_angle", "proprio_rotation": "axis_angle"}
 
 _TUPLE_FIELDS = ("encoder_channels", "hidden", "head_hidden", "instructions")
 
@@ -158,6 +159,10 @@ class PolicyConfig:
     language_dim: int = 64  # width of the language features entering the trunk
     instructions: tuple[str, ...] = ()  # instructions known at construction ("learned": the whole vocabulary)
     proprio_dim: int = 8  # length of obs["proprio"]: eef position (3), axis-angle (3), gripper qpos
+    # how the trunk sees the proprio's hand orientation: "axis_angle" as it comes (normalised), or
+    # "matrix": the first two columns of its rotation matrix (continuous). A top-down hand is ~180 deg
+    # from the base, where axis-angle folds (omega -> -omega): 850 sign jumps in 100 PickPlaceCan demos
+    proprio_rotation: str = "axis_angle"
     # --- trunk and action head -----------------------------------------------------------------
     hidden: tuple[int, ...] = (256, 256)  # widths of the fusion MLP (image + language + proprio)
     action_head: str = "mse"  # "mse" regression of the chunk, or "flow" (pi0-style flow matching)
@@ -190,6 +195,7 @@ class PolicyConfig:
         _choice("pool", self.pool, POOLS)
         _choice("language", self.language, LANGUAGES)
         _choice("action_head", self.action_head, ACTION_HEADS)
+        _choice("proprio_rotation", self.proprio_rotation, PROPRIO_ROTATIONS)
         for name in ("geometric_head", "geo_detach", "geo_rotation_only", "coord_conv", "learn_temperature"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"PolicyConfig.{name} must be a bool, got {getattr(self, name)!r}")

@@ -45,6 +45,7 @@ VARIANTS = {
     "flow": ("camvla", {"action_head": "flow", "flow_steps": 3}),
     "mean_pool": ("baseline", {"pool": "mean", "head_hidden": ()}),
     "resnet18": ("camvla", {"encoder": "resnet18"}),
+    "proprio_matrix": ("baseline", {"proprio_rotation": "matrix"}),
 }
 
 
@@ -167,6 +168,7 @@ def test_config_dict_round_trip_and_unknown_keys():
         ({"language": "learned", "instructions": ()}, "instructions=()"),
         ({"instructions": ("a", "a")}, "'a'"),
         ({"image_size": True}, "True"),
+        ({"proprio_rotation": "quat"}, "proprio_rotation.*'quat'"),
     ],
 )
 def test_config_validation_names_the_bad_value(kwargs, needle):
@@ -437,6 +439,34 @@ def test_checkpoint_without_reference_loads_with_identity(tmp_path):
     torch.save(checkpoint, path)
     loaded = CamVLALite.load(path)
     np.testing.assert_array_equal(loaded.hand_eye_rotation.numpy(), np.eye(3))
+
+
+def test_matrix_proprio_is_continuous_where_axis_angle_folds():
+    """A top-down hand sits ~180 deg from the base: two nearly equal orientations there have axis-angle
+    vectors ~2 pi apart (omega, then -omega). The "matrix" features of the two differ by the angle
+    between them; the normalised axis-angle ones jump."""
+    eps = math.radians(0.1)
+    near = [np.r_[0.0, 0.0, 0.0, (math.pi - eps) * np.array([sign, 0.0, 0.0]), 0.02, -0.02] for sign in (1, -1)]
+    proprio = torch.tensor(np.stack(near), dtype=torch.float32)  # rotations 2 eps = 0.2 deg apart
+    matrix = CamVLALite(tiny("baseline", proprio_rotation="matrix"))._proprio_features(proprio)
+    folded = CamVLALite(tiny("baseline"))._proprio_features(proprio)
+    assert matrix.shape == (2, 11) and folded.shape == (2, 8)
+    assert float((matrix[0] - matrix[1]).abs().max()) < 2 * 2 * eps  # chordal distance ~ angle
+    assert float((folded[0] - folded[1]).abs().max()) > 6.0  # 2 (pi - eps) in the unit-std features
+    # position and gripper are normalised alike in both
+    torch.testing.assert_close(matrix[:, :3], folded[:, :3])
+    torch.testing.assert_close(matrix[:, -2:], folded[:, -2:])
+    # the features are the hand's rotation matrix, columns x and y
+    R = geometry.axis_angle_to_matrix(near[0][3:6])
+    np.testing.assert_allclose(matrix[0, 3:9].numpy(), np.r_[R[:, 0], R[:, 1]], atol=1e-6)
+
+
+def test_checkpoint_without_proprio_rotation_loads_as_axis_angle(tmp_path):
+    path = CamVLALite(tiny()).save(tmp_path / "old.pt")
+    checkpoint = torch.load(path, weights_only=True)
+    del checkpoint["config"]["proprio_rotation"]
+    torch.save(checkpoint, path)
+    assert CamVLALite.load(path).config.proprio_rotation == "axis_angle"
 
 
 # --------------------------------------------------------------------------------------------------

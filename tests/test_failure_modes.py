@@ -1,0 +1,64 @@
+"""experiments/failure_modes.py's classes on real envs: which task's object it probes and when a
+failure counts as placed-but-not-released (the end-to-end replay is tested in test_ppo)."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+from camvla_suite.data.demos import EnvSpec
+from tests.conftest import ROOT
+
+sys.path.insert(0, str(ROOT / "experiments"))
+import failure_modes  # noqa: E402
+
+pytestmark = pytest.mark.robosuite
+
+
+def probe_after_a_lift(task: str, final_pos) -> failure_modes.GraspProbe:
+    env = EnvSpec(task).make(camera=None)
+    env.reset(seed=0)
+    probe = failure_modes.GraspProbe(env)
+    probe.min_dist, probe.max_rise = 0.01, 0.15  # reached and lifted the object
+    probe.final_pos = np.asarray(final_pos, dtype=np.float64)
+    env.close()
+    return probe
+
+
+def test_pickplacecan_can_left_in_its_quadrant_is_not_released():
+    probe = probe_after_a_lift("PickPlaceCan", [0.0, 0.0, 0.0])
+    rs = probe.rs
+    assert probe.body == rs.obj_body_id["Can"]
+    # the can's quadrant of the second bin, exactly as robosuite's success tests it
+    low = np.array(rs.bin2_pos[:2], dtype=np.float64)
+    if rs.object_id in (0, 2):
+        low[0] -= rs.bin_size[0] / 2
+    if rs.object_id < 2:
+        low[1] -= rs.bin_size[1] / 2
+    centre = np.r_[low + np.asarray(rs.bin_size[:2]) / 4, rs.bin2_pos[2] + 0.05]
+    probe.final_pos = centre
+    assert probe.classify(success=False) == "not_released"
+    probe.final_pos = centre + np.array([0.0, 0.0, 0.08])  # held above the bin: not placed
+    assert probe.classify(success=False) == "slipped"
+    probe.final_pos = np.r_[rs.bin1_pos[:2], rs.bin1_pos[2] + 0.05]  # dropped back into the first bin
+    assert probe.classify(success=False) == "slipped"
+    assert probe.classify(success=True) == "success"
+
+
+def test_lift_has_no_placement_class():
+    probe = probe_after_a_lift("Lift", [0.0, 0.0, 0.9])
+    assert probe.body == probe.rs.cube_body_id
+    assert probe.classify(success=False) == "slipped"
+    probe.max_rise = 0.001
+    assert probe.classify(success=False) == "missed"
+    probe.min_dist = 0.2
+    assert probe.classify(success=False) == "never_reached"
+
+
+def test_a_task_without_a_grasped_object_is_an_error():
+    env = EnvSpec("Door").make(camera=None)
+    with pytest.raises(ValueError, match="Door"):
+        failure_modes.GraspProbe(env)
+    env.close()
