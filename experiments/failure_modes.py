@@ -8,10 +8,14 @@ after every step, and classifies each episode:
 - ``never_reached``: the gripper never came within 3 cm of the cube;
 - ``missed``: it reached the cube but the cube never rose 1 cm (a grasp that closed on air or
   pushed the cube);
-- ``slipped``: the cube rose at least 1 cm, then fell or stalled below the success height (on
-  PickPlaceCan: the can did not end in its quadrant of the second bin);
-- ``not_released`` (PickPlaceCan only): the can ended in its quadrant, but the hand stayed within
-  robosuite's 4.2 cm of it (robosuite's success needs the hand gone).
+- ``slipped``: the cube rose at least 1 cm, then fell or stalled below the success height.
+
+PickPlaceCan splits a lifted can that failed by where it ended:
+
+- ``not_released``: in its quadrant of the second bin, but the hand stayed within robosuite's
+  4.2 cm of it (robosuite's success needs the hand gone);
+- ``held``: still in the hand (within 4.2 cm), elsewhere: carried, but never set down;
+- ``dropped``: out of the hand, outside its quadrant.
 
 The grasped object is Lift's cube, Stack's red cube (``cubeA``) or PickPlaceCan's can.
 
@@ -53,10 +57,19 @@ log = logging.getLogger("failure_modes")
 
 #: thresholds of the classes (metres)
 REACH_M, LIFT_M = 0.03, 0.01
-CLASSES = ("success", "never_reached", "missed", "slipped", "not_released")
+HELD_M = 0.0424  # robosuite PickPlace: the hand is "at" the object while 1 - tanh(10 d) >= 0.6
+CLASSES = ("success", "never_reached", "missed", "slipped", "not_released", "held", "dropped")
+PLACEMENT_CLASSES = CLASSES[4:]  # PickPlaceCan's split of a lifted object's failure
+
+
+def columns(rows) -> tuple[str, ...]:
+    """The classes a table of ``rows`` shows: the first four always, the placement ones that occur."""
+    found = {r["class"] for r in rows}
+    return tuple(c for c in CLASSES if c not in PLACEMENT_CLASSES or c in found)
+
 
 #: Per task: the body id of the object the expert grasps, and (or None) whether an object position
-#: is where the task wants it (then a failure with the object there is ``not_released``).
+#: is where the task wants it (then a lifted object's failure is split by where it ended).
 GRASPED = {
     "Lift": (lambda rs: rs.cube_body_id, None),
     "Stack": (lambda rs: rs.cubeA_body_id, None),
@@ -120,8 +133,11 @@ class GraspProbe:
             return "never_reached"
         if self.max_rise < LIFT_M:
             return "missed"
-        placed = self._placed is not None and self._placed(self.rs, self.final_pos)
-        return "not_released" if placed else "slipped"
+        if self._placed is None:
+            return "slipped"
+        if self._placed(self.rs, self.final_pos):
+            return "not_released"
+        return "held" if self.final_dist < HELD_M else "dropped"
 
 
 def load_policy(args):
@@ -214,7 +230,8 @@ def summary_markdown(rows: list[dict], source: str) -> str:
         "| class | episodes | first-grasp offset cm | depth cm (along the camera ray) | lateral cm |",
         "|---|---|---|---|---|",
     ]
-    for c in CLASSES:
+    shown = columns(rows)
+    for c in shown:
         sel = [r for r in rows if r["class"] == c]
         if not sel:
             continue
@@ -224,12 +241,12 @@ def summary_markdown(rows: list[dict], source: str) -> str:
             f"{_mean(g['depth_cm'] for g in grasps)} | {_mean(g['lateral_cm'] for g in grasps)} |"
         )
     lines += ["", "Per view (azimuth deg): episodes by class, mean first-grasp depth offset cm", ""]
-    lines += ["| azimuth | " + " | ".join(CLASSES) + " | depth cm |", "|---" * (len(CLASSES) + 2) + "|"]
+    lines += ["| azimuth | " + " | ".join(shown) + " | depth cm |", "|---" * (len(shown) + 2) + "|"]
     for az in sorted({r["azimuth_deg"] for r in rows}):
         sel = [r for r in rows if r["azimuth_deg"] == az]
         by = collections.Counter(r["class"] for r in sel)
         depth = _mean(r["grasp"]["depth_cm"] for r in sel if r["grasp"])
-        lines.append(f"| {az:+.0f} | " + " | ".join(str(by[c]) for c in CLASSES) + f" | {depth} |")
+        lines.append(f"| {az:+.0f} | " + " | ".join(str(by[c]) for c in shown) + f" | {depth} |")
     lines += ["", "(n) = episodes with a grasp. Regenerate: `python experiments/failure_modes.py " + source + "`", ""]
     return "\n".join(lines)
 

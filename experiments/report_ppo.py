@@ -293,7 +293,16 @@ def failure_table(runs: dict[str, list[dict]]) -> str | None:
     """The failure modes of every replayed evaluation (``experiments/failure_modes.py``), per seed."""
     import failure_modes
 
-    header = ["run", "evaluation", "replayed", *failure_modes.CLASSES, f"failures at abs(az) >= {SIDE_VIEW_DEG:.0f}"]
+    shown = failure_modes.columns(
+        [
+            r
+            for entries in runs.values()
+            for e in entries
+            for found in e["failure_modes"].values()
+            for r in found["episodes"]
+        ]
+    )
+    header = ["run", "evaluation", "replayed", *shown, f"failures at abs(az) >= {SIDE_VIEW_DEG:.0f}"]
     side = f"{SIDE_VIEW_DEG:.0f}"
     header += [f"grasp depth cm, failures at az <= -{side}", f"abs(az) < {side}", f"az >= +{side}", "successes"]
     rows = []
@@ -301,7 +310,7 @@ def failure_table(runs: dict[str, list[dict]]) -> str | None:
         for e in entries:
             for stage, found in e["failure_modes"].items():
                 eps = found["episodes"]
-                counts = {c: sum(r["class"] == c for r in eps) for c in failure_modes.CLASSES}
+                counts = {c: sum(r["class"] == c for r in eps) for c in shown}
                 failed = [r for r in eps if r["class"] != "success"]
                 side = sum(abs(r["azimuth_deg"]) >= SIDE_VIEW_DEG for r in failed)
                 parts = (
@@ -318,7 +327,7 @@ def failure_table(runs: dict[str, list[dict]]) -> str | None:
                 differ = sum(r["success"] != r["recorded_success"] for r in eps)
                 replayed = f"{len(eps)}" + (f" ({differ} ended otherwise than recorded)" if differ else "")
                 rows.append(
-                    [f"{name} seed{e['seed']}", stage, replayed, *(str(counts[c]) for c in failure_modes.CLASSES)]
+                    [f"{name} seed{e['seed']}", stage, replayed, *(str(counts[c]) for c in shown)]
                     + [f"{side} / {len(failed)}", *(depth([r for r in failed if part(r)]) for part in parts)]
                     + [depth(succeeded)]
                 )

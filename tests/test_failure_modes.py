@@ -40,10 +40,10 @@ def test_pickplacecan_can_left_in_its_quadrant_is_not_released():
     centre = np.r_[low + np.asarray(rs.bin_size[:2]) / 4, rs.bin2_pos[2] + 0.05]
     probe.final_pos = centre
     assert probe.classify(success=False) == "not_released"
-    probe.final_pos = centre + np.array([0.0, 0.0, 0.08])  # held above the bin: not placed
-    assert probe.classify(success=False) == "slipped"
-    probe.final_pos = np.r_[rs.bin1_pos[:2], rs.bin1_pos[2] + 0.05]  # dropped back into the first bin
-    assert probe.classify(success=False) == "slipped"
+    probe.final_pos, probe.final_dist = centre + np.array([0.0, 0.0, 0.08]), 0.02  # held above the bin
+    assert probe.classify(success=False) == "held"
+    probe.final_pos, probe.final_dist = np.r_[rs.bin1_pos[:2], rs.bin1_pos[2] + 0.05], 0.3  # back in bin 1
+    assert probe.classify(success=False) == "dropped"
     assert probe.classify(success=True) == "success"
 
 
