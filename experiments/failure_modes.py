@@ -24,7 +24,10 @@ first step the gripper command turns to closing, split into the component along 
 to the cube (``depth_cm``, positive = the gripper beyond the cube, as seen from the camera) and the
 component across it (``lateral_cm``). A camera-frame policy whose failures sit at the extreme
 views with a large depth offset misjudges the cube's distance from the camera, not its direction.
-The final object position (``final_pos``, world m) and hand distance (``final_dist_cm``) are kept.
+The final object position (``final_pos``, world m) and hand distance (``final_dist_cm``) are kept,
+and how far the hand turned after the first grasp (``hand_turn_deg``, the largest angle from its
+orientation then): a scripted expert holds it within 2 deg, so a policy that turns further is off
+its demos (PickPlaceCan's state policy: see docs/competence.md).
 
 Usage:
     python experiments/failure_modes.py --results <eval_dir>/results.json --policy <run>/train/policy.pt
@@ -43,6 +46,7 @@ import argparse
 import collections
 import json
 import logging
+import math
 import os
 import sys
 from pathlib import Path
@@ -52,6 +56,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from camvla_suite import geometry  # noqa: E402
 
 log = logging.getLogger("failure_modes")
 
@@ -98,6 +104,7 @@ class GraspProbe:
         self.max_rise = -np.inf
         self.final_pos, self.final_dist = None, None
         self.grasp = None
+        self.R_grasp, self.hand_turn = None, 0.0
         self.t = 0
 
     def cube(self) -> np.ndarray:
@@ -112,7 +119,12 @@ class GraspProbe:
         self.final_pos, self.final_dist = cube, float(np.linalg.norm(eef - cube))
         self.min_dist = min(self.min_dist, self.final_dist)
         self.max_rise = max(self.max_rise, float(cube[2] - self.z0))
+        R_eef = np.array(self.rs.sim.data.site_xmat[self.site], dtype=np.float64).reshape(3, 3)
+        if self.R_grasp is not None:
+            turn = math.degrees(geometry.rotation_angle(self.R_grasp.T @ R_eef))
+            self.hand_turn = max(self.hand_turn, turn)
         if self.grasp is None and float(action[-1]) > 0.0:  # robosuite: +1 closes the gripper
+            self.R_grasp = R_eef
             T_world_cam = np.asarray(env.unwrapped.T_world_cam(), np.float64)
             ray = cube - T_world_cam[:3, 3]
             ray /= np.linalg.norm(ray)
@@ -206,6 +218,7 @@ def replay(args) -> list[dict]:
                 "max_rise_cm": 100 * probe.max_rise,
                 "final_pos": None if probe.final_pos is None else probe.final_pos.round(4).tolist(),
                 "final_dist_cm": None if probe.final_dist is None else 100 * probe.final_dist,
+                "hand_turn_deg": probe.hand_turn if probe.R_grasp is not None else None,
                 "grasp": probe.grasp,
             }
         )
@@ -227,8 +240,8 @@ def summary_markdown(rows: list[dict], source: str) -> str:
         "",
         f"{len(rows)} replayed episodes; {mismatched} ended differently from the recorded evaluation.",
         "",
-        "| class | episodes | first-grasp offset cm | depth cm (along the camera ray) | lateral cm |",
-        "|---|---|---|---|---|",
+        "| class | episodes | first-grasp offset cm | depth cm (along the camera ray) | lateral cm | hand turn deg |",
+        "|---|---|---|---|---|---|",
     ]
     shown = columns(rows)
     for c in shown:
@@ -238,7 +251,8 @@ def summary_markdown(rows: list[dict], source: str) -> str:
         grasps = [r["grasp"] for r in sel if r["grasp"]]
         lines.append(
             f"| {c} | {counts[c]} | {_mean(g['dist_cm'] for g in grasps)} | "
-            f"{_mean(g['depth_cm'] for g in grasps)} | {_mean(g['lateral_cm'] for g in grasps)} |"
+            f"{_mean(g['depth_cm'] for g in grasps)} | {_mean(g['lateral_cm'] for g in grasps)} | "
+            f"{_mean(r.get('hand_turn_deg') for r in sel)} |"
         )
     lines += ["", "Per view (azimuth deg): episodes by class, mean first-grasp depth offset cm", ""]
     lines += ["| azimuth | " + " | ".join(shown) + " | depth cm |", "|---" * (len(shown) + 2) + "|"]

@@ -62,3 +62,17 @@ def test_a_task_without_a_grasped_object_is_an_error():
     with pytest.raises(ValueError, match="Door"):
         failure_modes.GraspProbe(env)
     env.close()
+
+
+def test_hand_turn_is_measured_from_the_first_grasp():
+    env = EnvSpec("Lift").make(camera="agentview", image_size=32)
+    env.reset(seed=0)
+    probe = failure_modes.GraspProbe(env)
+    close, turn = np.r_[np.zeros(6), 1.0], np.r_[np.zeros(5), 0.4, 1.0]  # yaw at 0.2 rad per step
+    probe(env, close, *env.step(close)[::4])
+    assert probe.R_grasp is not None and probe.hand_turn == 0.0
+    for _ in range(5):
+        obs, _, _, _, info = env.step(turn)
+        probe(env, turn, obs, info)
+    assert 5.0 < probe.hand_turn < 60.0  # up to 5 x 0.2 rad (57 deg), the controller lagging behind
+    env.close()
