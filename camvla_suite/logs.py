@@ -75,3 +75,37 @@ def progress(total: int, desc: str, *, unit: str = "it", initial: int = 0, enabl
         maxinterval=LOG_PROGRESS_EVERY_S,
         ncols=100,
     )
+
+
+_WATCHING = False  # this process runs exit_with_parent's watch
+
+
+def exit_with_parent(poll_s: float = 2.0) -> bool:
+    """In a ``multiprocessing`` worker: exit when the process that started it dies.
+
+    A killed evaluation or PPO run otherwise leaves its env workers running (reparented), holding
+    cores until someone finds them. A daemon thread polls the parent's pid every ``poll_s`` seconds.
+    Does nothing in a process that multiprocessing did not start (an entry point: its own parent, a
+    shell, may well exit first). Returns whether the watch was started.
+    """
+    import multiprocessing
+    import os
+    import threading
+    import time
+
+    global _WATCHING
+    starter = multiprocessing.parent_process()
+    if starter is None:
+        return False
+    if _WATCHING:
+        return True
+    # the starter's pid as multiprocessing passed it: a parent that died before this call counts too
+    _WATCHING, parent = True, starter.pid
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
+    return True

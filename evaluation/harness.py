@@ -360,6 +360,10 @@ def _init_worker(policy_source, spec_dict: dict, cfg_dict: dict, instruction: st
         os.environ.setdefault("MUJOCO_GL", "egl")
         import torch
 
+        from camvla_suite.logs import exit_with_parent
+
+        exit_with_parent()  # a killed evaluation takes its workers with it
+
         from camvla_suite.data.demos import EnvSpec
 
         if threads > 0:

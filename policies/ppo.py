@@ -244,6 +244,10 @@ class _EnvFactory:
         os.environ.setdefault("MUJOCO_GL", "egl")
         from stable_baselines3.common.monitor import Monitor
 
+        from camvla_suite.logs import exit_with_parent
+
+        exit_with_parent()  # a SubprocVecEnv worker (no-op in-process): gone with a killed run
+
         from camvla_suite.envs import make_env
         from camvla_suite.views import ViewGrid
         from policies.camvla_lite import CamVLALite
