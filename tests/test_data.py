@@ -10,7 +10,7 @@ import torch
 from camvla_suite import geometry
 from camvla_suite.data import demos as demos_module
 from camvla_suite.data.dataset import DemoDataset
-from camvla_suite.data.demos import DemoFileError, collect_demos, open_demos, read_spec
+from camvla_suite.data.demos import DemoFileError, collect_demos, expert_noise, open_demos, read_spec
 from camvla_suite.data.render import render_views
 from camvla_suite.views import DriftingCamera, View
 from wrappers import CameraCentricAction, RandomizeCameraExtrinsics
@@ -214,12 +214,15 @@ def test_resume_appends_and_keeps_what_exists(tmp_path):
         collect_demos("Lift", 3, path, progress=False)
     with pytest.raises(DemoFileError, match="cannot resume"):
         collect_demos("Lift", 3, path, resume=True, robot="Sawyer", progress=False)
+    with pytest.raises(DemoFileError, match="expert noise 0, not 0.1"):  # two expert behaviours in one file
+        collect_demos("Lift", 3, path, resume=True, noise=0.1, progress=False)
     collect_demos("Lift", 3, path, resume=True, progress=False)
     with open_demos(path) as f:
         assert sorted(f["data"].keys()) == ["demo_0", "demo_1", "demo_2"]
         for name, states in before.items():
             np.testing.assert_array_equal(f["data"][name]["states"][()], states)
         assert int(f["data/demo_2"].attrs["seed"]) not in seeds
+        assert expert_noise(f) == 0.0
 
 
 def test_crash_mid_write_loses_nothing_already_written(tmp_path, monkeypatch):

@@ -222,6 +222,12 @@ def read_spec(f: h5py.File) -> EnvSpec:
     return EnvSpec(**env_args["camvla"])
 
 
+def expert_noise(f: h5py.File) -> float:
+    """The std of the expert's action noise the file's demos were collected with (files from before
+    it was recorded were all collected without noise)."""
+    return float(f["data"].attrs.get("expert_noise", 0.0))
+
+
 # ---------------------------------------------------------------------------------------------- collecting
 def rollout(env, expert, seed: int, max_steps: int, extra_steps_after_success: int = 5) -> dict[str, Any]:
     """One expert episode, recording what a demo stores (no rendering needed)."""
@@ -323,6 +329,11 @@ def collect_demos(
         with open_demos(path) as f:
             if read_spec(f) != spec:
                 raise DemoFileError(f"{path} was collected with {read_spec(f)}, not {spec}; cannot resume")
+            if expert_noise(f) != float(noise):
+                raise DemoFileError(
+                    f"{path} was collected with expert noise {expert_noise(f):g}, not {float(noise):g}: "
+                    "its demos would mix two expert behaviours; collect into another file (data.path)"
+                )
             existing = len(demo_names(f))
             start_episode = int(f["data"].attrs["next_episode"])
     env = spec.make(camera=None)
@@ -343,6 +354,7 @@ def collect_demos(
                 data.attrs["camvla_format"] = FORMAT
                 data.attrs["env_args"] = json.dumps(spec.env_args(env.unwrapped.rs_env))
                 data.attrs["instruction"] = registered.instruction
+                data.attrs["expert_noise"] = float(noise)
                 data.attrs["total"] = 0
             n = len(demo_names(f))
             for i, episode in enumerate(pending):
