@@ -1,11 +1,11 @@
 """The task registry: everything the project knows about a task, in one place.
 
 A :class:`Task` is a robosuite task name with its scripted expert, the language instruction the
-demos carry, the episode horizon (20 Hz control steps, room for the expert's retries) and a note on
-where robosuite places its objects. The demo collector, the experts, the env configs of the
-experiments (``env=<task>``, registered from here), the evaluation's default instruction, PPO and
-the reports all read it. Adding a task is one :func:`register` call (an expert class with its
-``task`` name, and a :class:`Task`).
+demos carry, the episode horizon (20 Hz control steps, room for the expert's retries), a note on
+where robosuite places its objects and the std of the action noise its demos are collected with.
+The demo collector, the experts, the env configs of the experiments (``env=<task>``, registered
+from here), the evaluation's default instruction, PPO and the reports all read it. Adding a task is
+one :func:`register` call (an expert class with its ``task`` name, and a :class:`Task`).
 
 Example:
     >>> from camvla_suite.tasks import TASKS, get_task
@@ -21,6 +21,7 @@ Example:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from camvla_suite.experts.base import ScriptedExpert
@@ -43,6 +44,10 @@ class Task:
     instruction: str  # the language instruction of its demos (robosuite's colours)
     horizon: int  # episode length in 20 Hz control steps
     placements: str  # where robosuite places the objects at reset (what a policy must generalise over)
+    # std of the Gaussian noise added to the expert's actions in its demos (executed and recorded;
+    # the closed-loop expert corrects it), so that the demos show the way back from small errors.
+    # 0 = noiseless demos, which a long task's BC policy drifts off (docs/competence.md, PickPlaceCan)
+    demo_noise: float = 0.0
 
     def __post_init__(self):
         if getattr(self.expert, "task", None) != self.name:
@@ -51,6 +56,9 @@ class Task:
             raise ValueError(f"Task {self.name!r}: the instruction is empty")
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 1:
             raise ValueError(f"Task {self.name!r}: horizon must be an integer >= 1, got {self.horizon!r}")
+        noise = self.demo_noise
+        if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not (math.isfinite(noise) and noise >= 0):
+            raise ValueError(f"Task {self.name!r}: demo_noise must be a finite std >= 0, got {noise!r}")
 
 
 #: Every registered task, by robosuite name, in the order of the paper's Table 1.
@@ -85,7 +93,16 @@ for _task in (
         250,
         "two cubes, each uniform in +-8 cm about the table centre, not overlapping",
     ),
-    Task("PickPlaceCan", PickPlaceCanExpert, "put the can in its bin", 300, "the can anywhere in the first bin"),
+    # noiseless demos hold the hand within 2 deg while carrying; the state policy's hand turned 11+ deg
+    # and it set the can down short: 54% -> 100% on 39 training-view rollouts with 0.1
+    Task(
+        "PickPlaceCan",
+        PickPlaceCanExpert,
+        "put the can in its bin",
+        300,
+        "the can anywhere in the first bin",
+        demo_noise=0.1,
+    ),
     Task("Door", DoorExpert, "open the door", 200, "the door frame within 2 cm and 14 deg of its nominal pose"),
     Task(
         "NutAssemblySquare",

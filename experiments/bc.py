@@ -115,7 +115,8 @@ def training_recipe(config: dict) -> dict:
         "train": train,
         "data": data,
         "seed": config["seed"],
-        "env": dict(config["env"]),
+        # the env's demo_noise is only the default of data.noise (runs saved before it have none)
+        "env": {k: v for k, v in config["env"].items() if k != "demo_noise"},
         "tasks": config.get("tasks"),
     }
 
@@ -175,12 +176,24 @@ def task_envs(cfg: DictConfig) -> list[DictConfig]:
     return [OmegaConf.create({**defaults.env_node(task), **robot}) for task in cfg.tasks]
 
 
+def task_data(cfg: DictConfig, env: DictConfig) -> DictConfig:
+    """``cfg.data`` as it resolves for one task of the run: the defaults of ``data.noise`` and
+    ``data.path`` follow ``env`` (each task's demo noise and file); a value set on the command line
+    is the same for every task, a literal path with this task's name and robot put in."""
+    if not cfg.tasks:
+        return cfg.data
+    per_task = OmegaConf.create(OmegaConf.to_container(cfg, resolve=False))
+    per_task.env = env
+    data = per_task.data
+    if str(data.path) == str(cfg.data.path) and env.task != cfg.env.task:  # a literal path
+        path = str(cfg.data.path).replace(str(cfg.env.task), str(env.task))
+        data.path = path.replace(str(cfg.env.robot), str(env.robot))
+    return data
+
+
 def demo_path(cfg: DictConfig, env: DictConfig) -> Path:
-    """The cached demo file of one task (the configured path, with this task's name and robot)."""
-    path = str(cfg.data.path)
-    if cfg.tasks:
-        path = path.replace(str(cfg.env.task), str(env.task)).replace(str(cfg.env.robot), str(env.robot))
-    return Path(hydra.utils.to_absolute_path(path))
+    """The cached demo file of one task."""
+    return Path(hydra.utils.to_absolute_path(str(task_data(cfg, env).path)))
 
 
 def prepare_data(cfg: DictConfig, env: DictConfig) -> tuple[Path, list[Path]]:
@@ -197,7 +210,7 @@ def prepare_data(cfg: DictConfig, env: DictConfig) -> tuple[Path, list[Path]]:
         seed=cfg.data.seed,
         base_yaw_deg=env.base_yaw_deg,
         horizon=env.horizon,
-        noise=cfg.data.noise,
+        noise=float(task_data(cfg, env).noise),
         resume=path.exists(),
     )
     log.info("%s: %d demos (%d new)", path, report.demos_in_file, report.demos_added)

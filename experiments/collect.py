@@ -1,12 +1,14 @@
 """Collect scripted-expert demonstrations into a robomimic-style HDF5 file.
 
 Usage:
-    python experiments/collect.py env=Lift n_demos=100
+    python experiments/collect.py env=Lift n_demos=100          (the file bc.py env=Lift reads)
     python experiments/collect.py env=Stack n_demos=100 resume=true
     python experiments/collect.py env=Lift env.robot=Sawyer path=data/lift_sawyer.hdf5
 """
 
 import os
+import sys
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -15,6 +17,11 @@ from omegaconf import DictConfig  # noqa: E402
 
 from camvla_suite.data.demos import collect_demos  # noqa: E402
 from camvla_suite.logs import setup_logging  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).parent))
+import defaults  # noqa: E402
+
+defaults.register()  # the env=<task> configs and the noise_tag resolver
 
 
 @hydra.main(config_path="conf", config_name="collect", version_base="1.3")

@@ -56,7 +56,8 @@ def env_node(task: str) -> dict[str, Any]:
     """``env=<task>``: a registered task (:mod:`camvla_suite.tasks`) on the Panda, base unrotated."""
     from camvla_suite.tasks import get_task
 
-    return {"task": task, "robot": "Panda", "horizon": get_task(task).horizon, "base_yaw_deg": 0.0}
+    spec = get_task(task)
+    return {"task": task, "robot": "Panda", "horizon": spec.horizon, "base_yaw_deg": 0.0, "demo_noise": spec.demo_noise}
 
 
 def policy_node(preset: str) -> dict[str, Any]:
@@ -78,6 +79,11 @@ def trained_run(variant: str, folder: str, suffix: str = "") -> str | None:
     return f"{folder}/{TRAINED_AS[variant]}{suffix}" if variant in TRAINED_AS else None
 
 
+def noise_tag(noise: float) -> str:
+    """``${noise_tag:<std>}`` in a demo file name: nothing for noiseless demos, else ``_noise<std>``."""
+    return f"_noise{float(noise):g}" if float(noise) > 0 else ""
+
+
 def register() -> None:
     """Store the nodes: ``policy/<preset>`` for each preset, and ``_defaults/{train,eval,ppo}`` that
     bc.yaml, evaluate.yaml and ppo_finetune.yaml list in their ``defaults``; and the ``trained_run``
@@ -89,6 +95,7 @@ def register() -> None:
     from policies.config import PRESETS
 
     OmegaConf.register_new_resolver("trained_run", trained_run, replace=True)
+    OmegaConf.register_new_resolver("noise_tag", noise_tag, replace=True)
 
     store = ConfigStore.instance()
     for preset in PRESETS:

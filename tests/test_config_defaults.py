@@ -96,7 +96,8 @@ def test_env_configs_are_the_task_registry():
     assert not list((CONF / "env").glob("*.yaml")), "tasks live in camvla_suite.tasks"
     for name, task in TASKS.items():
         env = composed("bc", f"env={name}")["env"]
-        assert env == {"task": name, "robot": "Panda", "horizon": task.horizon, "base_yaw_deg": 0.0}
+        expected = {"task": name, "robot": "Panda", "horizon": task.horizon, "base_yaw_deg": 0.0}
+        assert env == {**expected, "demo_noise": task.demo_noise}
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose("bc", overrides=["tasks=[Lift,Door]", "env.robot=Sawyer"])
     assert [(e.task, e.robot, e.horizon) for e in bc.task_envs(cfg)] == [
@@ -107,6 +108,38 @@ def test_env_configs_are_the_task_registry():
         cfg = compose("bc", overrides=["tasks=[Lift,Reach]"])
     with pytest.raises(ValueError, match=r"unknown task\(s\) \['Reach'\]; registered tasks"):
         bc.task_envs(cfg)
+
+
+def _demo_files(*overrides: str) -> list[tuple[str, str, float]]:
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("bc", overrides=list(overrides))
+    envs = bc.task_envs(cfg)
+    return [(e.task, bc.demo_path(cfg, e).name, float(bc.task_data(cfg, e).noise)) for e in envs]
+
+
+def test_each_task_collects_its_demos_with_its_own_noise_into_its_own_file():
+    from camvla_suite.tasks import get_task
+
+    noisy = get_task("PickPlaceCan").demo_noise
+    assert noisy > 0 and get_task("Lift").demo_noise == 0
+    assert _demo_files("env=Lift") == [("Lift", "Lift_Panda_n100.hdf5", 0.0)]
+    assert _demo_files("env=PickPlaceCan") == [("PickPlaceCan", f"PickPlaceCan_Panda_n100_noise{noisy:g}.hdf5", noisy)]
+    # multi-task: every task its own default; a value on the command line applies to all of them
+    assert _demo_files("tasks=[Lift,PickPlaceCan]") == [
+        ("Lift", "Lift_Panda_n100.hdf5", 0.0),
+        ("PickPlaceCan", f"PickPlaceCan_Panda_n100_noise{noisy:g}.hdf5", noisy),
+    ]
+    assert _demo_files("tasks=[Lift,PickPlaceCan]", "data.noise=0.05") == [
+        ("Lift", "Lift_Panda_n100_noise0.05.hdf5", 0.05),
+        ("PickPlaceCan", "PickPlaceCan_Panda_n100_noise0.05.hdf5", 0.05),
+    ]
+    assert _demo_files("tasks=[Lift,PickPlaceCan]", "data.path=/tmp/Lift_Panda.hdf5") == [
+        ("Lift", "Lift_Panda.hdf5", 0.0),
+        ("PickPlaceCan", "PickPlaceCan_Panda.hdf5", noisy),
+    ]
+    # collect.py writes the file bc.py reads
+    collect = composed("collect", "env=PickPlaceCan")
+    assert OmegaConf.create(collect).path.endswith(f"PickPlaceCan_Panda_n100_noise{noisy:g}.hdf5")
 
 
 def test_hand_eye_sources_have_one_vocabulary():

@@ -19,6 +19,9 @@ def test_registry_and_instructions_cover_the_same_tasks():
     assert get_task("Stack").instruction == "stack the red cube on the green cube"
     with pytest.raises(ValueError, match="expert LiftExpert is for 'Lift'"):
         register(Task("Stack", TASKS["Lift"].expert, "x", 10, "y"))
+    for bad in (-0.1, float("nan"), True):
+        with pytest.raises(ValueError, match=f"demo_noise must be a finite std >= 0, got {bad}"):
+            Task("Lift", TASKS["Lift"].expert, "x", 10, "y", demo_noise=bad)
     with pytest.raises(ValueError, match="unknown task 'Reach'; registered tasks"):
         make_expert("Reach", None)
 

@@ -30,8 +30,8 @@ tasks: null             # multi-task: a list of env names, e.g. [Lift,Stack]; nu
 data:
   n_demos: 100          # successful expert demos (collected once, cached at `path`)
   seed: 0               # demo env seed (fixes the model) and episode seeds
-  noise: 0.0            # expert action noise
-  path: data/${env.task}_${env.robot}_n${data.n_demos}.hdf5   # {task} is substituted for multi-task
+  noise: ${env.demo_noise}  # std of the expert's action noise (the task's own: camvla_suite.tasks)
+  path: data/${env.task}_${env.robot}_n${data.n_demos}${noise_tag:${data.noise}}.hdf5   # per task for multi-task
   train_views: train15  # rendered views: train15 / train30 / train45 (the paper's 15-deg grid: 13 views)
   in_memory: true       # load every image into RAM (13 views x 100 demos at 84 px ~ 1.2 GB)
 
