@@ -193,7 +193,11 @@ def task_data(cfg: DictConfig, env: DictConfig) -> DictConfig:
 
 def demo_path(cfg: DictConfig, env: DictConfig) -> Path:
     """The cached demo file of one task."""
-    return Path(hydra.utils.to_absolute_path(str(task_data(cfg, env).path)))
+    return _absolute(task_data(cfg, env).path)
+
+
+def _absolute(path) -> Path:
+    return Path(hydra.utils.to_absolute_path(str(path)))
 
 
 def prepare_data(cfg: DictConfig, env: DictConfig) -> tuple[Path, list[Path]]:
@@ -201,7 +205,8 @@ def prepare_data(cfg: DictConfig, env: DictConfig) -> tuple[Path, list[Path]]:
     from camvla_suite.data.demos import collect_demos
     from camvla_suite.data.render import render_views
 
-    path = demo_path(cfg, env)
+    data = task_data(cfg, env)
+    path = _absolute(data.path)
     report = collect_demos(
         env.task,
         cfg.data.n_demos,
@@ -210,7 +215,7 @@ def prepare_data(cfg: DictConfig, env: DictConfig) -> tuple[Path, list[Path]]:
         seed=cfg.data.seed,
         base_yaw_deg=env.base_yaw_deg,
         horizon=env.horizon,
-        noise=float(task_data(cfg, env).noise),
+        noise=float(data.noise),
         resume=path.exists(),
     )
     log.info("%s: %d demos (%d new)", path, report.demos_in_file, report.demos_added)
