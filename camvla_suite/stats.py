@@ -8,12 +8,18 @@
 - :func:`mcnemar`: exact McNemar test of two policies on the *same* episodes (same view, same
   initial placement): only the discordant pairs carry information, and under the null hypothesis
   each is equally likely to favour either policy, so the two-sided p-value is a binomial tail.
-- :func:`paired_comparison`: matches two evaluations' episodes by (azimuth, seed) and runs it.
+- :func:`paired_comparison`: matches two evaluations' episodes by (azimuth, seed) and runs it, and
+  the clustered test below.
+- :func:`clustered_interval`: the Wilson interval of episodes that come in clusters (an evaluation's
+  episode ``j`` of every view starts from the same placement, so its episodes are not independent
+  draws): the same score interval at the effective sample size ``n / design effect``.
+- :func:`sign_flip_test`: the paired test that respects those clusters: per-cluster differences,
+  their signs flipped at random under the null hypothesis (with clusters of one pair it is McNemar).
 
-Caveat: the episodes of an evaluation share placements across views (episode ``j`` of every view
-starts from the same placement), so they are not independent draws; an interval over all episodes
-of a run treats them as if they were and is optimistic when success depends on the placement more
-than on the view. The seed aggregate and the paired test do not have this problem.
+A plain Wilson interval over all episodes of a shared-placement evaluation is optimistic whenever
+success depends on the placement more than on the view: on the Lift PPO test grids (37 views x 20
+placements) the seen or unseen episodes had design effects of 1.0-3.4, so the 260 seen episodes of
+one BC policy carried the information of 76 independent ones.
 
 Example:
     >>> lo, hi = wilson_interval(27, 30)
@@ -26,20 +32,23 @@ Example:
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Hashable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 __all__ = [
     "Z95",
+    "clustered_interval",
     "format_rate",
     "format_seeds",
+    "matched_episodes",
     "mcnemar",
     "mean_difference",
     "paired_comparison",
     "paired_seeds",
     "seed_summary",
+    "sign_flip_test",
     "wilson_interval",
 ]
 
@@ -57,11 +66,89 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
         raise ValueError(f"n must be a positive integer, got {n!r}")
     if int(successes) != successes or not 0 <= successes <= n:
         raise ValueError(f"successes must be an integer in [0, n={n}], got {successes!r}")
-    p = successes / n
+    return _wilson(successes / n, n, z)
+
+
+def _wilson(p: float, n: float, z: float) -> tuple[float, float]:
+    """The Wilson interval of rate ``p`` at a (possibly fractional, effective) sample size ``n``."""
     denom = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
     return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def clustered_interval(successes: Sequence[bool], clusters: Sequence[Hashable], z: float = Z95) -> dict[str, Any]:
+    """Wilson interval of episodes grouped in clusters (e.g. by initial placement), at the effective
+    sample size ``n_eff = n / deff``.
+
+    The design effect ``deff`` is the ratio of the cluster-robust variance of the pooled rate (the
+    ratio estimator's, from the spread of the per-cluster success counts) to the binomial one, floored
+    at 1: clustering never makes the interval narrower than Wilson's. Clusters of one episode each, or
+    a rate of 0 or 1 (no spread to measure), give Wilson's interval.
+
+    Returns:
+        ``ci95``, ``deff``, ``n_eff``, ``clusters`` (their number).
+
+    >>> r = clustered_interval([1, 1, 1, 1, 0, 0, 1, 1], ["a", "a", "b", "b", "c", "c", "d", "d"])
+    >>> round(r["deff"], 2), [round(x, 3) for x in r["ci95"]]
+    (2.67, [0.256, 0.963])
+
+    Raises:
+        ValueError: empty, or ``successes`` and ``clusters`` of different lengths.
+    """
+    y = np.asarray(successes, dtype=np.float64)
+    if y.ndim != 1 or y.size == 0 or len(clusters) != y.size:
+        raise ValueError(
+            f"clustered_interval needs equally many outcomes and cluster keys, got {y.size} and {len(clusters)}"
+        )
+    keys = {}
+    index = np.array([keys.setdefault(c, len(keys)) for c in clusters])
+    k, n = len(keys), float(y.size)
+    p = float(y.mean())
+    deff = 1.0
+    if 1 < k < y.size and 0.0 < p < 1.0:
+        wins, sizes = np.bincount(index, weights=y, minlength=k), np.bincount(index, minlength=k)
+        robust = k / (k - 1) * float(np.sum((wins - p * sizes) ** 2)) / n**2
+        deff = max(1.0, robust / (p * (1 - p) / n))
+    lo, hi = _wilson(p, n / deff, z)
+    return {"ci95": [lo, hi], "deff": deff, "n_eff": n / deff, "clusters": k}
+
+
+def sign_flip_test(
+    a: Sequence[bool], b: Sequence[bool], clusters: Sequence[Hashable], draws: int = 200_000
+) -> dict[str, Any]:
+    """Two-sided paired test of outcomes ``a[i]``, ``b[i]`` (the same episode under two policies) whose
+    pairs come in clusters: the statistic is the summed difference, and under the null hypothesis the
+    sign of each cluster's difference is a fair coin. Exact (all sign patterns) for up to 20 clusters
+    whose difference is not 0, else ``draws`` random patterns (seeded: the same answer every time).
+
+    With one pair per cluster it is the exact McNemar test of :func:`mcnemar`.
+
+    >>> r = sign_flip_test([1, 1, 1, 1, 1, 0], [0, 0, 0, 0, 0, 0], range(6))
+    >>> round(r["p_value"], 4), r["clusters"]
+    (0.0625, 6)
+
+    Raises:
+        ValueError: sequences of different lengths, or empty.
+    """
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 1 or a.size == 0 or len(clusters) != a.size:
+        sizes = f"{a.size}, {b.size}, {len(clusters)}"
+        raise ValueError(f"sign_flip_test needs equally long, non-empty a, b and clusters, got {sizes}")
+    keys = {}
+    index = np.array([keys.setdefault(c, len(keys)) for c in clusters])
+    d = np.bincount(index, weights=a - b, minlength=len(keys))
+    d = d[d != 0]
+    observed = abs(float(d.sum()))
+    if d.size == 0:
+        p = 1.0
+    elif d.size <= 20:
+        signs = 1 - 2 * ((np.arange(2**d.size)[:, None] >> np.arange(d.size)) & 1)
+        p = float(np.mean(np.abs(signs @ d) >= observed - 1e-9))
+    else:
+        signs = np.random.default_rng(0).choice([-1.0, 1.0], size=(int(draws), d.size))
+        p = float((np.sum(np.abs(signs @ d) >= observed - 1e-9) + 1) / (int(draws) + 1))
+    return {"n": int(a.size), "clusters": len(keys), "difference": float((a - b).mean()), "p_value": p}
 
 
 def _t95(dof: int) -> float:
@@ -182,12 +269,12 @@ def mcnemar(a: Sequence[bool], b: Sequence[bool]) -> dict[str, Any]:
     }
 
 
-def paired_comparison(
+def matched_episodes(
     episodes_a: Sequence[Mapping[str, Any]],
     episodes_b: Sequence[Mapping[str, Any]],
     azimuths: Sequence[float] | None = None,
-) -> dict[str, Any]:
-    """McNemar on the episodes two evaluations share: matched by (azimuth, seed).
+) -> tuple[list[tuple[float, int]], list[bool], list[bool]]:
+    """The episodes two evaluations share, matched by (azimuth, reset seed): ``(keys, a, b)``.
 
     Args:
         episodes_a, episodes_b: per-episode records (``results["episodes"]`` of
@@ -211,7 +298,21 @@ def paired_comparison(
     shared = sorted(set(ia) & set(ib))
     if not shared:
         raise ValueError("the two evaluations share no (azimuth, seed) episode: nothing to pair")
-    return mcnemar([ia[k] for k in shared], [ib[k] for k in shared])
+    return shared, [ia[k] for k in shared], [ib[k] for k in shared]
+
+
+def paired_comparison(
+    episodes_a: Sequence[Mapping[str, Any]],
+    episodes_b: Sequence[Mapping[str, Any]],
+    azimuths: Sequence[float] | None = None,
+) -> dict[str, Any]:
+    """McNemar on the episodes two evaluations share (:func:`matched_episodes`), and the same
+    comparison clustered by placement (``p_value_placements``: :func:`sign_flip_test` with one
+    cluster per reset seed; the one to trust when placements are shared across views).
+    """
+    keys, a, b = matched_episodes(episodes_a, episodes_b, azimuths)
+    clustered = sign_flip_test(a, b, [k[1] for k in keys])
+    return {**mcnemar(a, b), "placements": clustered["clusters"], "p_value_placements": clustered["p_value"]}
 
 
 def format_rate(rate: float | None, n: int | None = None, ci: Sequence[float] | None = None) -> str:

@@ -9,9 +9,11 @@ from evaluation import harness
 from evaluation.harness import (  # noqa: F401 - the public API, listed once in harness.__all__
     EVAL_SEED,
     EvalConfig,
+    add_intervals,
     episode_seed,
     evaluate,
     format_table,
+    load_results,
     make_eval_env,
     plot_success_vs_azimuth,
     relative_drops,

@@ -59,7 +59,7 @@ import numpy as np
 
 from camvla_suite import geometry
 from camvla_suite.logs import progress, write_json
-from camvla_suite.stats import format_rate, wilson_interval
+from camvla_suite.stats import clustered_interval, format_rate, wilson_interval
 from camvla_suite.views import DriftingCamera, View, ViewGrid
 from wrappers.hand_eye import HAND_EYE_SOURCES
 
@@ -67,9 +67,11 @@ __all__ = [
     "EVAL_SEED",
     "EvalConfig",
     "EvalPolicy",
+    "add_intervals",
     "evaluate",
     "episode_seed",
     "format_table",
+    "load_results",
     "make_eval_env",
     "plot_success_vs_azimuth",
     "relative_drops",
@@ -253,9 +255,39 @@ def _mean(values) -> float | None:
     return float(np.mean(values)) if values else None
 
 
-def _pooled_interval(rows: Sequence[dict[str, Any]]) -> list[float] | None:
-    n = sum(r["episodes"] for r in rows)
-    return list(wilson_interval(sum(r["successes"] for r in rows), n)) if n else None
+def add_intervals(result: dict[str, Any]) -> dict[str, Any]:
+    """Sets ``result["summary"]``'s ``success_{all,seen,unseen}_ci95`` from its episodes: the Wilson
+    interval at the effective sample size of the placements (:func:`camvla_suite.stats.clustered_interval`
+    with one cluster per reset seed), and ``success_*_deff``, the design effect. With shared placements
+    every view starts from the same ``episodes`` placements, so its episodes are not independent draws;
+    with distinct placements each episode is its own cluster and the interval is Wilson's.
+
+    Results written before this existed (plain Wilson over all episodes) are brought up to date by
+    reading them through :func:`load_results`. Returns ``result`` (changed in place).
+    """
+
+    def view(row):  # the view index; the azimuth in records written without one
+        return row["view_index"] if "view_index" in row else round(float(row["azimuth_deg"]), 6)
+
+    seen = {view(r): r["seen"] for r in result["per_view"]}
+    summary = result["summary"]
+    for key, keep in (("all", lambda s: True), ("seen", lambda s: s is True), ("unseen", lambda s: s is False)):
+        eps = [e for e in result["episodes"] if keep(seen.get(view(e)))]
+        if not eps:
+            summary[f"success_{key}_ci95"], summary[f"success_{key}_deff"] = None, None
+            continue
+        clusters = [e.get("seed", ("episode", i)) for i, e in enumerate(eps)]  # no seed: its own cluster
+        ci = clustered_interval([bool(e["success"]) for e in eps], clusters)
+        summary[f"success_{key}_ci95"], summary[f"success_{key}_deff"] = ci["ci95"], ci["deff"]
+    summary["ci95_method"] = "wilson at the effective n of placement clusters"
+    return result
+
+
+def load_results(path: str | os.PathLike) -> dict[str, Any]:
+    """An evaluation's ``results.json`` with its summary intervals recomputed by :func:`add_intervals`."""
+    import json
+
+    return add_intervals(json.loads(Path(path).read_text()))
 
 
 def relative_drops(per_view: Sequence[dict[str, Any]], train_azimuths: Sequence[float]) -> list[dict[str, Any]]:
@@ -326,10 +358,6 @@ def summarize(episodes: Sequence[dict[str, Any]], grid: ViewGrid, train_azimuths
         "success_all": _mean(r["success"] for r in per_view),
         "success_seen": _mean(r["success"] for r in seen_rows),
         "success_unseen": _mean(r["success"] for r in unseen_rows),
-        # Wilson 95% intervals of the pooled episodes (the means above pool equal episodes per view)
-        "success_all_ci95": _pooled_interval(per_view),
-        "success_seen_ci95": _pooled_interval(seen_rows),
-        "success_unseen_ci95": _pooled_interval(unseen_rows),
         "relative_drop_mean": _mean(d["drop"] for d in drops),
         "rot_err_deg": _mean(r["rot_err_deg"] for r in per_view),
         "trans_err_cm": _mean(r["trans_err_cm"] for r in per_view),
@@ -340,6 +368,8 @@ def summarize(episodes: Sequence[dict[str, Any]], grid: ViewGrid, train_azimuths
         "views_unseen": len(unseen_rows),
         "episodes": len(episodes),
     }
+    # 95% intervals of the pooled episodes (the means above pool equal episodes per view), clustered
+    add_intervals({"summary": summary, "per_view": per_view, "episodes": episodes})
     return {"summary": summary, "per_view": per_view, "relative_drops": drops}
 
 

@@ -39,7 +39,7 @@ import report_competence  # noqa: E402
 import report_ppo  # noqa: E402
 
 from camvla_suite.stats import format_rate  # noqa: E402
-from evaluation import format_table, plot_success_vs_azimuth  # noqa: E402
+from evaluation import format_table, load_results, plot_success_vs_azimuth  # noqa: E402
 
 
 def run_identity(info: dict) -> str:
@@ -100,8 +100,8 @@ def load_bc(root: Path) -> dict[str, list[dict]]:
     task of a multi-task run enters that task's group as ``<name>-multitask``."""
     runs = defaultdict(list)
     for (run_dir, task), paths in _evaluations(root).items():
-        res = json.loads(paths[0].read_text())
-        res["_seeds"] = [res, *(json.loads(p.read_text()) for p in paths[1:])]
+        res = load_results(paths[0])
+        res["_seeds"] = [res, *(load_results(p) for p in paths[1:])]
         for seed_res, path in zip(res["_seeds"], paths, strict=True):  # each training's folder and wall time
             seed_res["_dir"] = str(path.parents[2] if task else path.parents[1])
             seed_res["_wall_s"] = _wall_seconds(Path(seed_res["_dir"]) / "run.json")

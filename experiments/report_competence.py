@@ -18,7 +18,8 @@ import argparse
 import json
 from pathlib import Path
 
-from camvla_suite.stats import format_rate, format_seeds, mcnemar, paired_seeds, seed_summary
+from camvla_suite.stats import format_rate, format_seeds, mcnemar, paired_seeds, seed_summary, sign_flip_test
+from evaluation import load_results
 
 
 def load_rows(root: Path) -> list[dict]:
@@ -45,7 +46,7 @@ def load_rows(root: Path) -> list[dict]:
                 for extra in sorted(run.glob("eval_*/results.json")):
                     if extra.parent.name == "eval_more":
                         continue
-                    results = json.loads(extra.read_text())
+                    results = load_results(extra)
                     name = f"{run.name} ({extra.parent.name[5:]})"
                     rows.append({**rows[-1], "name": name, "results": [results], "extra": extra.parent.name})
     return rows
@@ -57,7 +58,7 @@ def _results(run_dir: Path) -> dict | None:
     for name in ("eval_more", "eval"):
         path = run_dir / name / "results.json"
         if path.is_file():
-            return json.loads(path.read_text())
+            return load_results(path)
     return None
 
 
@@ -101,16 +102,21 @@ def _episodes(results: dict, seen: bool | None) -> list[dict]:
 
 def paired(a: dict, b: dict, seen: bool | None) -> dict | None:
     """McNemar of run ``a`` vs run ``b`` on the episodes both ran (same view, same placement),
-    pairing seed k of one with seed k of the other; None when they share no episode."""
-    xs, ys = [], []
-    for ra, rb in zip(a["results"], b["results"], strict=False):
+    pairing seed k of one with seed k of the other, and ``p_value_placements``, the same test with the
+    episodes clustered by (seed pair, placement) (:func:`camvla_suite.stats.sign_flip_test`); None
+    when they share no episode."""
+    xs, ys, clusters = [], [], []
+    for k, (ra, rb) in enumerate(zip(a["results"], b["results"], strict=False)):
         ib = {(round(e["azimuth_deg"], 6), e["seed"]): e["success"] for e in _episodes(rb, seen)}
         for e in _episodes(ra, seen):
             key = (round(e["azimuth_deg"], 6), e["seed"])
             if key in ib:
                 xs.append(bool(e["success"]))
                 ys.append(bool(ib[key]))
-    return mcnemar(xs, ys) if xs else None
+                clusters.append((k, e["seed"]))
+    if not xs:
+        return None
+    return {**mcnemar(xs, ys), "p_value_placements": sign_flip_test(xs, ys, clusters)["p_value"]}
 
 
 def _wall_minutes(row: dict) -> str:
@@ -221,9 +227,9 @@ def _seed_difference(a: dict, b: dict, key: str) -> str:
 def comparisons(rows: list[dict], pairs: list[tuple[str, str]]) -> str:
     by_name = {r["name"]: r for r in rows}
     lines = [
-        "| A | B | views | episodes | A only | B only | A | B | McNemar p "
+        "| A | B | views | episodes | A only | B only | A | B | McNemar p | by placement p "
         "| seeds | A - B over seeds [95% t] | paired t p |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for a, b in pairs:
         if a not in by_name or b not in by_name:
@@ -235,7 +241,7 @@ def comparisons(rows: list[dict], pairs: list[tuple[str, str]]) -> str:
             seeds = _seed_difference(by_name[a], by_name[b], "success_seen" if seen else "success_unseen")
             lines.append(
                 f"| {a} | {b} | {label} | {t['n']} | {t['a_only']} | {t['b_only']} | {100 * t['rate_a']:.1f}% | "
-                f"{100 * t['rate_b']:.1f}% | {t['p_value']:.2g} | {seeds} |"
+                f"{100 * t['rate_b']:.1f}% | {t['p_value']:.2g} | {t['p_value_placements']:.2g} | {seeds} |"
             )
     return "\n".join(lines) if len(lines) > 2 else ""
 

@@ -35,13 +35,15 @@ import report_ablations as ablations  # noqa: E402
 from camvla_suite.stats import (  # noqa: E402
     format_rate,
     format_seeds,
+    matched_episodes,
     mcnemar,
     mean_difference,
-    paired_comparison,
     paired_seeds,
     seed_summary,
+    sign_flip_test,
     wilson_interval,
 )
+from evaluation import load_results  # noqa: E402
 
 SPLITS = ("train_views", "unseen_views")
 #: runs whose gains (after - before on the test grid) are compared, seed k against seed k: the two
@@ -64,7 +66,9 @@ def _csv(path: Path) -> list[dict]:
 
 
 def _json(path: Path):
-    return json.loads(path.read_text()) if path.is_file() else None
+    if not path.is_file():
+        return None
+    return load_results(path) if path.name == "results.json" else json.loads(path.read_text())
 
 
 def load_runs(root: Path) -> dict[str, dict[str, list[dict]]]:
@@ -92,6 +96,9 @@ def load_runs(root: Path) -> dict[str, dict[str, list[dict]]]:
                 int(p.parent.parent.name.removeprefix("eval_select_")): _json(p)
                 for p in seed_dir.glob("eval_select_*/after/results.json")
             },
+            # the test grid again, every episode its own placement (eval_test_iid/): BC and fine-tuned
+            "iid_bc": _json(seed_dir / "eval_test_iid" / "bc" / "results.json"),
+            "iid_after": _json(seed_dir / "eval_test_iid" / "after" / "results.json"),
             "start_check": _json(seed_dir / "eval_start_check" / "rows.json"),
             # experiments/failure_modes.py replays, beside the evaluation they replay
             "failure_modes": {p.parent.name: _json(p) for p in sorted(seed_dir.glob("eval_*/failure_modes.json"))},
@@ -115,20 +122,13 @@ def _curve_at(entry: dict, step: int) -> dict[str, tuple[int, int]]:
 
 
 def _seeds_cell(entries: list[dict], stage: str, key: str) -> str:
-    rates = [e[stage]["summary"][key] for e in entries if e[stage] is not None]
-    if not rates:
+    """Mean +- std over seeds [t-interval], or one seed's rate with its (placement-clustered) interval."""
+    summaries = [e[stage]["summary"] for e in entries if e.get(stage) is not None]
+    if not summaries:
         return "n/a"
-    return (
-        format_seeds(seed_summary(rates)) if len(rates) > 1 else format_rate(rates[0], _episodes(entries, stage, key))
-    )
-
-
-def _episodes(entries: list[dict], stage: str, key: str) -> int | None:
-    first = next(e[stage] for e in entries if e[stage] is not None)
-    split = key.removeprefix("success_")
-    summary = first["summary"]
-    views = {"seen": summary["views_seen"], "unseen": summary["views_unseen"]}.get(split, summary["views"])
-    return views * (summary["episodes"] // summary["views"])
+    if len(summaries) > 1:
+        return format_seeds(seed_summary([s[key] for s in summaries]))
+    return format_rate(summaries[0][key], ci=summaries[0][f"{key}_ci95"])
 
 
 def _start_cell(entries: list[dict], split: str) -> str:
@@ -159,31 +159,32 @@ def _select_cell(entries: list[dict]) -> str:
     return f"{100 * kb / n:.1f}% -> {format_rate(ka / n, n)} ({kb} -> {ka} of {n}, {seeds})"
 
 
-def _failure_change(entries: list[dict], key: str) -> str:
-    done = [e for e in entries if e["before"] and e["after"]]
+def _failure_change(entries: list[dict], key: str, before: str = "before", after: str = "after") -> str:
+    done = [e for e in entries if e.get(before) and e.get(after)]
     if not done:
         return "n/a"
-    before = np.mean([1 - e["before"]["summary"][key] for e in done])
-    after = np.mean([1 - e["after"]["summary"][key] for e in done])
-    return f"{100 * before:.1f}% -> {100 * after:.1f}% ({after / before:.2f}x)" if before > 0 else "no failures"
+    was = np.mean([1 - e[before]["summary"][key] for e in done])
+    now = np.mean([1 - e[after]["summary"][key] for e in done])
+    return f"{100 * was:.1f}% -> {100 * now:.1f}% ({now / was:.2f}x)" if was > 0 else "no failures"
 
 
-def _tests(entries: list[dict], seen: bool) -> str:
-    done = [e for e in entries if e["before"] and e["after"]]
+def _tests(entries: list[dict], seen: bool, before: str = "before", after: str = "after") -> str:
+    """McNemar on the episodes pooled over seeds, the same test clustered by (seed, placement) (the
+    test grid shares its placements across views), and the paired t over seeds."""
+    done = [e for e in entries if e.get(before) and e.get(after)]
     if not done:
         return "n/a"
-    a, b = [], []
+    a, b, clusters = [], [], []
     for e in done:
-        views = [v["azimuth_deg"] for v in e["after"]["per_view"] if v["seen"] == seen]
-        pair = paired_comparison(e["after"]["episodes"], e["before"]["episodes"], views)
-        a += [True] * pair["a_only"] + [False] * pair["b_only"]
-        b += [False] * pair["a_only"] + [True] * pair["b_only"]
-    discordant = f"{sum(a)} vs {sum(b)} discordant"
-    p = mcnemar(a, b)["p_value"] if a else 1.0
-    text = f"McNemar {discordant}, p = {p:.2g}"
+        views = [v["azimuth_deg"] for v in e[after]["per_view"] if v["seen"] == seen]
+        keys, ea, eb = matched_episodes(e[after]["episodes"], e[before]["episodes"], views)
+        a, b, clusters = a + ea, b + eb, clusters + [(e["seed"], k[1]) for k in keys]
+    pair = mcnemar(a, b)
+    text = f"McNemar {pair['a_only']} vs {pair['b_only']} discordant, p = {pair['p_value']:.2g}"
+    text += f"; by placement p = {sign_flip_test(a, b, clusters)['p_value']:.2g}"
     if len(done) >= 2:
         key = "success_seen" if seen else "success_unseen"
-        t = paired_seeds([e["after"]["summary"][key] for e in done], [e["before"]["summary"][key] for e in done])
+        t = paired_seeds([e[after]["summary"][key] for e in done], [e[before]["summary"][key] for e in done])
         lo, hi = (100 * x for x in t["ci95"])
         text += f"; t over seeds {100 * t['mean']:+.1f} points [{lo:+.1f}, {hi:+.1f}], p = {t['p_value']:.2g}"
     return text
@@ -246,6 +247,29 @@ def before_after_table(runs: dict[str, list[dict]]) -> str:
     lines = ablations._table(header, rows)
     lines += ["Paired tests, after vs before on identical test episodes (seed k's PPO vs seed k's BC):", ""]
     return "\n".join(lines + tests)
+
+
+def iid_table(runs: dict[str, list[dict]]) -> str:
+    """BC and the fine-tuned policy on the test grid again, every episode its own placement (the main
+    test grid's episodes share ``eval.episodes`` placements across all views, so they are clustered)."""
+    header = ["run", "seeds", "BC seen / unseen", "after PPO seen / unseen", "failure rate seen, unseen"]
+    rows, tests = [], []
+    for name, entries in runs.items():
+        done = [e for e in entries if e.get("iid_bc") and e.get("iid_after")]
+        if not done:
+            continue
+
+        def both(stage, done=done):
+            return f"{_seeds_cell(done, stage, 'success_seen')} / {_seeds_cell(done, stage, 'success_unseen')}"
+
+        change = [_failure_change(done, f"success_{k}", "iid_bc", "iid_after") for k in ("seen", "unseen")]
+        rows.append([name, len(done), both("iid_bc"), both("iid_after"), ", ".join(change)])
+        seen, unseen = (_tests(done, flag, "iid_bc", "iid_after") for flag in (True, False))
+        tests.append(f"- {name}: seen {seen}; unseen {unseen}")
+    if not rows:
+        return ""
+    lines = ablations._table(header, rows)
+    return "\n".join([*lines, "Paired tests, after vs BC on the same episodes:", "", *tests])
 
 
 def gains_table(runs: dict[str, list[dict]]) -> str:
@@ -441,12 +465,19 @@ def page(root: Path, out: Path) -> str | None:
         "from the test placements), next to BC itself on the same episodes. Selection set: the training views",
         "only, 20 placements each (seed 3,100,000 on), BC and the fine-tuned policy, episodes pooled over seeds:",
         "recipes are compared there, never on the test grid. Cells over seeds: mean +- std [95% t-interval];",
-        "one seed: Wilson interval. `*_hardviews`: the hard-view curriculum (`ppo.view_sampling=failures`, each",
-        "env worker draws the training views it fails on more often); the others draw views uniformly.",
+        "one seed: Wilson interval at the effective sample size of the placements (the test grid's episodes",
+        "share 20 placements, so they are clustered; `camvla_suite.stats.clustered_interval`), and the paired",
+        "tests are also run clustered by placement (`by placement p`). The same grid on independent placements",
+        "(10 per view, seed 4,000,000 on, `eval_test_iid/`) is a second test of every run. `*_hardviews`: the",
+        "hard-view curriculum (`ppo.view_sampling=failures`, each env worker draws the training views it fails",
+        "on more often); the others draw views uniformly.",
         "",
     ]
     for group, runs in groups.items():
         lines += [f"## {group}", "", before_after_table(runs), ""]
+        iid = iid_table(runs)
+        if iid:
+            lines += ["### The test grid on independent placements", "", iid, ""]
         gains = gains_table(runs)
         if gains:
             lines += ["Which fine-tuning gains more (after - before, seed k against seed k):", "", gains]

@@ -8,6 +8,7 @@ import pytest
 
 from camvla_suite import geometry
 from camvla_suite.data.demos import EnvSpec
+from camvla_suite.stats import wilson_interval
 from camvla_suite.views import ViewGrid
 from evaluation.harness import (
     EvalConfig,
@@ -61,6 +62,27 @@ def test_summary_averages_views_not_episodes():
     assert s["success_unseen"] == 0.0 and s["views_unseen"] == 8
     assert s["rot_err_deg"] == 2.0 and s["trans_err_cm"] is None
     assert len(out["relative_drops"]) == 4 and all(d["drop"] == 1.0 for d in out["relative_drops"])
+
+
+def test_summary_interval_counts_shared_placements_once():
+    """Success set by the placement alone (the same 2 of 10 fail on every view): 370 episodes hold the
+    information of 10, so the interval is as wide as 10 independent episodes' and much wider than 370's;
+    with every episode its own placement it is the plain Wilson interval."""
+    grid = ViewGrid.test(train_interval_deg=15)
+    shared = [
+        {"view_index": vi, "seed": 100 + ep, "success": ep >= 2, "length": 1, "rot_err_deg": None, "trans_err_cm": None}
+        for vi in range(len(grid))
+        for ep in range(10)
+    ]
+    s = summarize(shared, grid, [v.azimuth_deg for v in grid.seen])["summary"]
+    assert math.isclose(s["success_all"], 0.8)
+    assert s["success_all_deff"] > 30
+    lo, hi = s["success_all_ci95"]
+    assert lo < 0.55 and hi > 0.93  # Wilson at n=10: [0.49, 0.94]; at n=370: [0.76, 0.84]
+    distinct = [{**e, "seed": 1000 + i} for i, e in enumerate(shared)]
+    s = summarize(distinct, grid, [v.azimuth_deg for v in grid.seen])["summary"]
+    assert s["success_all_deff"] == 1.0
+    assert np.allclose(s["success_all_ci95"], wilson_interval(296, 370))
 
 
 @pytest.mark.parametrize(

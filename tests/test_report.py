@@ -123,8 +123,9 @@ def test_report_from_fake_runs(tmp_path):
     index = report.write_report(bc, ppo, tmp_path / "reports")
     page = index.read_text()
     # the BC table, baseline first, with the numbers of the fake runs
-    # (4 episodes per view: 20/20 seen, 16/32 unseen, pooled Wilson intervals)
-    baseline_row = "| baseline | none | 100.0% [83.9, 100.0] | 50.0% [33.6, 66.4] | 50.0% |"
+    # (4 episodes per view: 20/20 seen, 16/32 unseen; intervals clustered by placement: the unseen
+    # views' 32 episodes come from 4 placements, 2 of which always succeed, so they count as 3, not 32)
+    baseline_row = "| baseline | none | 100.0% [83.9, 100.0] | 50.0% [12.5, 87.5] | 50.0% |"
     assert page.index(baseline_row) < page.index("| camvla | predicted | 75.0% [")
     # Table 5: the baseline drops by half inside every interval, CamVLA not at all
     assert "| run | mean drop | [-90, -45] | [-45, +0] | [+0, +45] | [+45, +90] |" in page

@@ -66,8 +66,10 @@ def test_page_has_a_table_per_root_and_the_paired_test(roots):
     assert seen.split("|")[4:7] == [" 8 ", " 2 ", " 0 "]
     cells = [c.strip() for c in seen.strip().strip("|").split("|")]
     assert cells[8] == "0.5"  # exact McNemar: 2 vs 0 discordant, p = 2 * 0.5^2
+    # by placement: the two discordant pairs are two (seed, placement) clusters: the same 2 * 0.5^2 here
+    assert cells[9] == "0.5"
     # over seeds: differences +50 and 0 points -> mean +25, t = 1 on 1 dof, p = 0.5
-    assert cells[9:] == ["2", "+25.0 [-292.7, +342.7]", "0.5"]
+    assert cells[10:] == ["2", "+25.0 [-292.7, +342.7]", "0.5"]
 
 
 def test_page_without_runs_is_none(tmp_path):

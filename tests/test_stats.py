@@ -4,9 +4,18 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
-from camvla_suite.stats import format_rate, mcnemar, paired_comparison, seed_summary, wilson_interval
+from camvla_suite.stats import (
+    clustered_interval,
+    format_rate,
+    mcnemar,
+    paired_comparison,
+    seed_summary,
+    sign_flip_test,
+    wilson_interval,
+)
 
 
 def test_wilson_matches_hand_computation():
@@ -70,3 +79,38 @@ def test_format_rate():
     assert format_rate(None) == "n/a"
     assert format_rate(0.5) == "50.0%"
     assert format_rate(0.5, ci=(0.4, 0.6)) == "50.0% [40.0, 60.0]"
+
+
+def test_clustered_interval_is_wilson_for_independent_episodes_and_wider_for_clusters():
+    y = [True] * 45 + [False] * 5
+    flat = clustered_interval(y, range(50))
+    assert flat["deff"] == 1.0 and np.allclose(flat["ci95"], wilson_interval(45, 50))
+    # the same 50 outcomes as 5 placements x 10 views, one placement failing on every view
+    clustered = clustered_interval(y, [i // 10 for i in range(50)])
+    assert clustered["clusters"] == 5 and clustered["deff"] > 5
+    assert clustered["ci95"][0] < flat["ci95"][0] - 0.1
+    with pytest.raises(ValueError, match="50 and 3"):
+        clustered_interval(y, [0, 1, 2])
+
+
+def test_sign_flip_test_is_mcnemar_with_one_pair_per_cluster_and_weaker_with_clusters():
+    rng = np.random.default_rng(3)
+    a, b = rng.random(40) < 0.8, rng.random(40) < 0.5
+    assert math.isclose(sign_flip_test(a, b, range(40))["p_value"], mcnemar(a, b)["p_value"])
+    # 12 discordant pairs all favouring a: p = 2 / 2**12 unclustered, but from 2 placements only 2 / 2**2
+    a, b = [True] * 12, [False] * 12
+    assert math.isclose(sign_flip_test(a, b, range(12))["p_value"], 2 / 2**12)
+    assert math.isclose(sign_flip_test(a, b, [i % 2 for i in range(12)])["p_value"], 0.5)
+    # beyond 20 clusters: seeded random sign patterns, the same answer every call
+    a, b = rng.random(300) < 0.9, rng.random(300) < 0.8
+    first = sign_flip_test(a, b, range(300))["p_value"]
+    assert first == sign_flip_test(a, b, range(300))["p_value"]
+    assert abs(first - mcnemar(a, b)["p_value"]) < 0.01
+
+
+def test_paired_comparison_reports_the_placement_clustered_p_value():
+    a = [{"azimuth_deg": az, "seed": s, "success": True} for az in (0.0, 5.0, 10.0) for s in (1, 2)]
+    b = [{"azimuth_deg": az, "seed": s, "success": s == 2} for az in (0.0, 5.0, 10.0) for s in (1, 2)]
+    out = paired_comparison(a, b)
+    assert (out["a_only"], out["placements"]) == (3, 2)
+    assert math.isclose(out["p_value"], 0.25) and math.isclose(out["p_value_placements"], 1.0)
