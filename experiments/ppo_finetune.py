@@ -20,18 +20,21 @@ test grid: copied from the BC run's own evaluation when it used the same test ep
 ``eval_start_check/`` (the BC policy on the step-0 curve episodes: the fine-tuning's starting point
 must match it), ``eval_after/`` (the fine-tuned policy on the test grid), ``eval_select/{bc,after}/``
 (BC and the fine-tuned policy on the training views only, ``select.episodes`` placements each, disjoint
-from every other set: where recipes are compared), ``results.md``, ``run.json``.
+from every other set: where recipes are compared), ``eval_test_iid/{bc,after}`` (both on the test grid
+again, every episode its own placement: the main test shares its ``eval.episodes`` placements across all
+views, so its episodes are clustered), ``results.md``, ``run.json``.
 
 A finished run re-run with ``resume=true`` and a larger ``ppo.total_timesteps`` continues training
 from its checkpoint (constant learning rates: the same run as one started at the larger budget); its
-earlier evaluations move to ``eval_after_<env steps>/`` and ``eval_select_<env steps>/`` and stay in
-the report. Any other change of the PPO recipe on resume is an error.
+earlier evaluations move to ``eval_after_<env steps>/``, ``eval_select_<env steps>/`` and
+``eval_test_iid_<env steps>/`` and stay in the report. Any other change of the PPO recipe on resume is an error.
 """
 
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import dataclasses  # noqa: E402
 import json  # noqa: E402
 import logging  # noqa: E402
 import shutil  # noqa: E402
@@ -79,9 +82,10 @@ def extend_finished(run_dir: Path, pcfg) -> bool:
         steps,
     )
     after.rename(run_dir / f"eval_after_{steps}")
-    if (run_dir / "eval_select" / "after").is_dir():
-        (run_dir / f"eval_select_{steps}").mkdir(exist_ok=True)
-        (run_dir / "eval_select" / "after").rename(run_dir / f"eval_select_{steps}" / "after")
+    for kind in ("eval_select", "eval_test_iid"):
+        if (run_dir / kind / "after").is_dir():
+            (run_dir / f"{kind}_{steps}").mkdir(exist_ok=True)
+            (run_dir / kind / "after").rename(run_dir / f"{kind}_{steps}" / "after")
     return True
 
 
@@ -92,10 +96,12 @@ SAME_TEST_EPISODES = ("views", "episodes", "seed", "placements", "hand_eye", "ha
 def reusable_before(init: Path, wanted: dict, train_interval: int) -> dict | None:
     """The BC run's test results (``<run>/eval/results.json`` beside ``<run>/train/policy.pt``) when
     they were measured on the same test episodes, else None."""
+    from evaluation import load_results
+
     path = init.parent.parent / "eval" / "results.json"
     if init.parent.name != "train" or not path.is_file():
         return None
-    results = json.loads(path.read_text())
+    results = load_results(path)
     have = results.get("config", {})
     if have.get("train_interval_deg") != train_interval:
         return None
@@ -109,7 +115,7 @@ def main(cfg: DictConfig) -> dict:
     from camvla_suite.stats import format_rate
     from camvla_suite.tasks import get_task
     from camvla_suite.views import ViewGrid
-    from evaluation import EvalConfig, evaluate, format_table
+    from evaluation import EvalConfig, evaluate, format_table, load_results
     from policies import CamVLALite, PolicyConfig
     from policies.ppo import CHECKPOINT, PPOConfig, finetune, finetuned_policy
 
@@ -181,13 +187,13 @@ def main(cfg: DictConfig) -> dict:
     stride = max(1, len(unseen) // int(cfg.curve.unseen_views))
     curve_views = {"train_views": train_azimuths, "unseen_views": unseen[::stride][: int(cfg.curve.unseen_views)]}
 
-    def select_eval(policy, out: Path) -> dict:
-        """``policy`` on the training views, ``select.episodes`` distinct placements each (kept in ``out``)."""
+    def distinct_eval(policy, out: Path, block: DictConfig, views: EvalConfig) -> dict:
+        """``policy`` on the views of ``views``, ``block.episodes`` per view, every episode its own placement
+        (kept in ``out``)."""
         if (out / "results.json").is_file():
-            return json.loads((out / "results.json").read_text())
-        options = {"episodes": int(cfg.select.episodes), "seed": int(cfg.select.seed), "placements": "distinct"}
-        options.update(workers=int(cfg.eval.workers), videos=0, progress=False, out_dir=out, **hand_eye_eval)
-        config = EvalConfig(views=train_azimuths, seen_azimuths=train_azimuths, **options)
+            return load_results(out / "results.json")
+        options = {"episodes": int(block.episodes), "seed": int(block.seed), "placements": "distinct"}
+        config = dataclasses.replace(views, **options, videos=0, progress=False, out_dir=out)
         return evaluate(policy, spec, config, instruction=instruction, train_azimuths=train_azimuths)
 
     def curve_eval(policy, out: Path | None) -> list[dict]:
@@ -222,7 +228,7 @@ def main(cfg: DictConfig) -> dict:
         before_dir = run_dir / "eval_before"
         reused = reusable_before(Path(init), test_cfg(None).__dict__, interval)
         if (before_dir / "results.json").is_file():
-            results.append(json.loads((before_dir / "results.json").read_text()))
+            results.append(load_results(before_dir / "results.json"))
         elif reused is not None:
             log.info("eval_before: the BC run's own test evaluation (same episodes)")
             before_dir.mkdir(parents=True, exist_ok=True)
@@ -252,7 +258,7 @@ def main(cfg: DictConfig) -> dict:
     after_dir = run_dir / "eval_after"
     finetuned = finetuned_policy(pcfg, f"{name} after PPO")  # for the test grid and the selection set
     if (after_dir / "results.json").is_file():
-        after = json.loads((after_dir / "results.json").read_text())
+        after = load_results(after_dir / "results.json")
     else:
         after = evaluate(
             finetuned,
@@ -263,13 +269,20 @@ def main(cfg: DictConfig) -> dict:
         )
     earlier = {int(p.parent.name.removeprefix("eval_after_")): p for p in run_dir.glob("eval_after_*/results.json")}
     for steps, path in sorted(earlier.items()):
-        res = json.loads(path.read_text())
+        res = load_results(path)
         res["policy"] = {**res["policy"], "label": f"{name} after {steps:,} env steps"}
         results.append(res)
     results.append(after)
-    if init is not None:  # recipes are compared here: BC and the fine-tuned policy on training views only
-        select_eval(init, run_dir / "eval_select" / "bc")
-        select_eval(finetuned, run_dir / "eval_select" / "after")
+    if init is not None:
+        # recipes are compared on the selection set: BC and the fine-tuned policy on training views only
+        train_views = EvalConfig(
+            views=train_azimuths, seen_azimuths=train_azimuths, workers=int(cfg.eval.workers), **hand_eye_eval
+        )
+        distinct_eval(init, run_dir / "eval_select" / "bc", cfg.select, train_views)
+        distinct_eval(finetuned, run_dir / "eval_select" / "after", cfg.select, train_views)
+        if int(cfg.test_iid.episodes) > 0:  # the test grid again, on independent placements
+            distinct_eval(init, run_dir / "eval_test_iid" / "bc", cfg.test_iid, test_cfg(None))
+            distinct_eval(finetuned, run_dir / "eval_test_iid" / "after", cfg.test_iid, test_cfg(None))
     table = format_table(results)
     (run_dir / "results.md").write_text(table + "\n")
     write_json(

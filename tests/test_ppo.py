@@ -275,6 +275,10 @@ def test_ppo_finetune_script_smoke_per_frame(bc_policies, tmp_path, frame):
     for who in ("bc", "after"):  # the training views only (views 0 and 45 of train45), 1 placement each
         select = json.loads((run / "eval_select" / who / "results.json").read_text())
         assert sorted({e["azimuth_deg"] for e in select["episodes"]}) == [-90.0, -45.0, 0.0, 45.0, 90.0]
+    for who in ("bc", "after"):  # the test views (0 and 10) again, every episode its own placement
+        iid = json.loads((run / "eval_test_iid" / who / "results.json").read_text())
+        assert iid["config"]["placements"] == "distinct" and iid["config"]["seed"] == 4_000_000
+        assert sorted((e["azimuth_deg"], e["seed"]) for e in iid["episodes"]) == [(0.0, 4_000_000), (10.0, 4_000_001)]
     assert "after PPO" in (run / "results.md").read_text()
     if frame != "camera":
         return
@@ -285,6 +289,7 @@ def test_ppo_finetune_script_smoke_per_frame(bc_policies, tmp_path, frame):
     assert (run / "eval_after_128" / "results.json").is_file() and (run / "eval_after" / "results.json").is_file()
     assert (run / "eval_select_128" / "after" / "results.json").is_file()
     assert (run / "eval_select" / "after" / "results.json").is_file()
+    assert (run / "eval_test_iid_128" / "after" / "results.json").is_file()
     assert "after 128 env steps" in (run / "results.md").read_text()
     # another recipe on resume is an error naming what changed
     done = subprocess.run([*command, "resume=true", "ppo.learning_rate=0.0003"], capture_output=True, text=True)

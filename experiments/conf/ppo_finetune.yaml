@@ -34,6 +34,9 @@ curve:                  # deterministic rollouts every ppo.eval_every env steps
 select:                 # training views only, to compare recipes without the test grid (eval_select/)
   episodes: 20          # per training view, each on its own placement: BC and the fine-tuned policy
   seed: 3100000         # disjoint from the curve's (3,000,000 + <100), the test's and the BC selection's
+test_iid:               # the test grid again, every episode its own placement (eval_test_iid/): BC and fine-tuned.
+  episodes: 10          # per view. eval's test shares its 20 placements across all views, so its 740 episodes
+  seed: 4000000         # hold 20 independent placements; these 370 hold 370. 0 = skip. Disjoint from all others
 
 hydra:
   run:

@@ -6,4 +6,5 @@ ppo: {views: train45, total_timesteps: 128, n_steps: 32, batch_size: 32, n_epoch
 eval: {views: [0.0, 10.0], episodes: 1, videos: 0}
 curve: {episodes: 1, unseen_views: 1, workers: 1}
 select: {episodes: 1}
+test_iid: {episodes: 1}
 out_root: outputs/ppo_debug
