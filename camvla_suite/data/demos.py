@@ -390,14 +390,17 @@ def collect_demos(
     report.mean_length = float(np.mean(lengths)) if lengths else 0.0
     if report.demos_in_file < n_demos:
         log.warning("only %d of %d demos after %d episodes", report.demos_in_file, n_demos, report.episodes_tried)
-    log.info(
-        "%s: %d demos in file (+%d), expert success %.1f%% over %d episodes",
-        path,
-        report.demos_in_file,
-        report.demos_added,
-        100 * report.success_rate,
-        report.episodes_tried,
-    )
+    if report.episodes_tried:
+        log.info(
+            "%s: %d demos in file (+%d), expert success %.1f%% over %d episodes",
+            path,
+            report.demos_in_file,
+            report.demos_added,
+            100 * report.success_rate,
+            report.episodes_tried,
+        )
+    else:  # the file already held them: no rollout, so no success rate to state
+        log.info("%s: %d demos in file, none needed", path, report.demos_in_file)
     return report
 
 
