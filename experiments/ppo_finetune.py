@@ -56,12 +56,12 @@ log = logging.getLogger(__name__)
 RESUMABLE_CHANGES = ("total_timesteps", "resume", "progress_bar", "device", "out_dir")  # out_dir: a moved run
 
 
-def extend_finished(run_dir: Path, pcfg) -> bool:
-    """True when ``run_dir`` is a finished run (``run.json`` and ``eval_after/``) still to be trained:
-    one that reached fewer env steps than ``pcfg.total_timesteps`` moves ``eval_after/`` to
-    ``eval_after_<steps>/`` and continues. Raises ValueError when the recipe differs from the run's."""
+def extend_finished(run_dir: Path, pcfg, tested: bool = True) -> bool:
+    """True when ``run_dir`` is a finished run (``run.json``, and ``eval_after/`` when ``tested``) still
+    to be trained: one that reached fewer env steps than ``pcfg.total_timesteps`` moves ``eval_after/``
+    to ``eval_after_<steps>/`` and continues. Raises ValueError when the recipe differs from the run's."""
     info_path, after = run_dir / "run.json", run_dir / "eval_after"
-    if not (info_path.is_file() and (after / "results.json").is_file()):
+    if not (info_path.is_file() and (not tested or (after / "results.json").is_file())):
         return True
     info = json.loads(info_path.read_text())
     before = info.get("ppo_config", {})
@@ -81,7 +81,8 @@ def extend_finished(run_dir: Path, pcfg) -> bool:
         pcfg.total_timesteps,
         steps,
     )
-    after.rename(run_dir / f"eval_after_{steps}")
+    if after.is_dir():
+        after.rename(run_dir / f"eval_after_{steps}")
     for kind in ("eval_select", "eval_test_iid"):
         if (run_dir / kind / "after").is_dir():
             (run_dir / f"{kind}_{steps}").mkdir(exist_ok=True)
@@ -129,6 +130,8 @@ def main(cfg: DictConfig) -> dict:
     actor = ppo["actor"] if init else "scratch"
     if actor == "residual" and cfg.action_frame == "camera" and ppo["residual_frame"] == "base":
         actor = "baseresidual"  # the diagnostic (policies.residual): its own run
+    if init and not ppo["residual_image_features"]:
+        actor += "_noimage"  # the residual without the BC pass's image features: its own run
     if ppo["view_sampling"] == "failures":
         actor += "_hardviews"  # the view curriculum (wrappers.hard_views): its own run
     name = cfg.name or f"{cfg.action_frame}_{actor}"
@@ -224,7 +227,7 @@ def main(cfg: DictConfig) -> dict:
         return rows
 
     results = []
-    if init is not None:
+    if init is not None and cfg.test:
         before_dir = run_dir / "eval_before"
         reused = reusable_before(Path(init), test_cfg(None).__dict__, interval)
         if (before_dir / "results.json").is_file():
@@ -245,11 +248,12 @@ def main(cfg: DictConfig) -> dict:
                     train_azimuths=train_azimuths,
                 )
             )
+    if init is not None:
         check = run_dir / "eval_start_check" / "rows.json"
         if not check.is_file() and pcfg.actor == "residual":
             check.parent.mkdir(parents=True, exist_ok=True)
             write_json(check, curve_eval(CamVLALite.load(init), None))  # BC itself on the step-0 curve episodes
-    if cfg.resume and not extend_finished(run_dir, pcfg):
+    if cfg.resume and not extend_finished(run_dir, pcfg, tested=bool(cfg.test)):
         out = json.loads((run_dir / "run.json").read_text())
         log.info("%s is finished (%d env steps): re-reporting it", run_dir, out["timesteps"])
         out = {k: out[k] for k in ("checkpoint", "timesteps", "warmup_done", "train_seconds") if k in out}
@@ -257,30 +261,37 @@ def main(cfg: DictConfig) -> dict:
         out = finetune(pcfg, evaluate_fn=lambda policy, step: curve_eval(policy, None))
     after_dir = run_dir / "eval_after"
     finetuned = finetuned_policy(pcfg, f"{name} after PPO")  # for the test grid and the selection set
-    if (after_dir / "results.json").is_file():
-        after = load_results(after_dir / "results.json")
+    if not cfg.test:
+        pass
+    elif (after_dir / "results.json").is_file():
+        results.append(load_results(after_dir / "results.json"))
     else:
-        after = evaluate(
-            finetuned,
-            spec,
-            test_cfg(after_dir),
-            instruction=instruction,
-            train_azimuths=train_azimuths,
+        results.append(
+            evaluate(finetuned, spec, test_cfg(after_dir), instruction=instruction, train_azimuths=train_azimuths)
         )
     earlier = {int(p.parent.name.removeprefix("eval_after_")): p for p in run_dir.glob("eval_after_*/results.json")}
     for steps, path in sorted(earlier.items()):
         res = load_results(path)
         res["policy"] = {**res["policy"], "label": f"{name} after {steps:,} env steps"}
-        results.append(res)
-    results.append(after)
+        results.insert(len(results) - 1, res)  # before the last budget's
     if init is not None:
         # recipes are compared on the selection set: BC and the fine-tuned policy on training views only
+        # (select.views: BC's training views when PPO trains on fewer; those it skipped are marked unseen)
+        select_views = train_azimuths
+        if cfg.select.views is not None:
+            select_views = [v.azimuth_deg for v in ViewGrid.named(cfg.select.views)]
         train_views = EvalConfig(
-            views=train_azimuths, seen_azimuths=train_azimuths, workers=int(cfg.eval.workers), **hand_eye_eval
+            views=select_views, seen_azimuths=train_azimuths, workers=int(cfg.eval.workers), **hand_eye_eval
         )
-        distinct_eval(init, run_dir / "eval_select" / "bc", cfg.select, train_views)
-        distinct_eval(finetuned, run_dir / "eval_select" / "after", cfg.select, train_views)
-        if int(cfg.test_iid.episodes) > 0:  # the test grid again, on independent placements
+        selected = [
+            distinct_eval(init, run_dir / "eval_select" / "bc", cfg.select, train_views),
+            distinct_eval(finetuned, run_dir / "eval_select" / "after", cfg.select, train_views),
+        ]
+        if not cfg.test:
+            selected[0]["policy"] = {**selected[0]["policy"], "label": f"{name} selection set: BC"}
+            selected[1]["policy"] = {**selected[1]["policy"], "label": f"{name} selection set: after PPO"}
+            results += selected
+        if cfg.test and int(cfg.test_iid.episodes) > 0:  # the test grid again, on independent placements
             distinct_eval(init, run_dir / "eval_test_iid" / "bc", cfg.test_iid, test_cfg(None))
             distinct_eval(finetuned, run_dir / "eval_test_iid" / "after", cfg.test_iid, test_cfg(None))
     table = format_table(results)

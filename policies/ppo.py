@@ -118,6 +118,7 @@ class PPOConfig:
     actor: str = "residual"  # residual (on the frozen BC policy, its chunks) or full (see the docstring)
     residual_scale: float = 0.1  # a = a_bc + scale * r, r in [-1, 1] (ResiP's 0.1)
     residual_frame: str = "action"  # the BC action's frame, or "base" (a diagnostic: policies.residual)
+    residual_image_features: bool = True  # the residual reads the BC pass's fused features (policies.residual)
     privileged_critic: bool = True  # residual: the critic also reads the object state
     action_frame: str = "camera"
     hand_eye: str = "predicted"  # camera frame: the BC head's rotation, or ground_truth
@@ -287,7 +288,14 @@ class _EnvFactory:
             env = AbsorbingSuccess(env, c.gamma, c.horizon)
         if residual:
             env = ResidualEnv(
-                env, bc, self.instruction, c.residual_scale, c.horizon, c.privileged_critic, c.residual_frame
+                env,
+                bc,
+                self.instruction,
+                c.residual_scale,
+                c.horizon,
+                c.privileged_critic,
+                c.residual_frame,
+                c.residual_image_features,
             )
         env = Monitor(env)
         env.reset(seed=c.seed * 1000 + self.rank)
@@ -530,7 +538,9 @@ def current_policy(cfg: PPOConfig, model, label: str):
 
     if cfg.actor == "residual":
         bc = CamVLALite.load(cfg.init)
-        return ResidualPolicy(bc, model.policy, cfg.residual_scale, cfg.horizon, label, cfg.residual_frame)
+        return ResidualPolicy(
+            bc, model.policy, cfg.residual_scale, cfg.horizon, label, cfg.residual_frame, cfg.residual_image_features
+        )
     return _full_policy(model, cfg.init, cfg.policy, label)
 
 

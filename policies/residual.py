@@ -18,7 +18,9 @@ learning from what it does to the BC policy underneath.
 The residual does not look at pixels again. Its observation (``obs["policy"]``) is what the BC pass
 already computed plus what changes every step:
 
-- the fused trunk features (D,) of the pass that produced the current chunk,
+- the fused trunk features (D,) of the pass that produced the current chunk (``image_features=False``
+  leaves them out: the residual then sees the image only through the BC action, so it cannot key its
+  corrections to the look of the views it trains on),
 - the BC action for this step, normalised with the BC action statistics (7,),
 - the current proprio, normalised with the BC proprio statistics (P,),
 - the position in the chunk, one-hot (``n_action_steps``,), and the episode time t / horizon (1,).
@@ -74,9 +76,10 @@ class ResidualInputs:
         bc: the frozen BC policy (its ``select_action`` runs the chunks).
         horizon: the episode length that ``t / horizon`` is measured against.
         residual_frame: ``"action"`` or ``"base"`` (see the module docstring; :meth:`compose`).
+        image_features: include the BC pass's fused features (see the module docstring).
     """
 
-    def __init__(self, bc: CamVLALite, horizon: int, residual_frame: str = "action"):
+    def __init__(self, bc: CamVLALite, horizon: int, residual_frame: str = "action", image_features: bool = True):
         if bc.encoder is None:
             raise ValueError(f"residual PPO fine-tunes image policies; {bc.config.variant!r} has no image encoder")
         if int(horizon) < 1:
@@ -93,7 +96,8 @@ class ResidualInputs:
             )
         self.bc, self.horizon = bc.eval(), int(horizon)
         self.k = c.n_action_steps
-        self.dim = c.hidden[-1] + ACTION_DIM + c.proprio_dim + self.k + 1
+        self.image_features = bool(image_features)
+        self.dim = c.hidden[-1] * self.image_features + ACTION_DIM + c.proprio_dim + self.k + 1
         self._stats = {
             name: (getattr(bc, f"{name}_mean").cpu().numpy().copy(), getattr(bc, f"{name}_std").cpu().numpy().copy())
             for name in ("action", "proprio")
@@ -120,7 +124,7 @@ class ResidualInputs:
         (a_mean, a_std), (p_mean, p_std) = self._stats["action"], self._stats["proprio"]
         vector = np.concatenate(
             [
-                features,
+                features if self.image_features else np.zeros(0, np.float32),
                 (action - a_mean) / a_std,
                 (np.asarray(obs["proprio"], np.float32) - p_mean) / p_std,
                 phase,
@@ -158,6 +162,7 @@ class ResidualEnv(gym.Wrapper):
         horizon: the episode horizon (the residual observation's time feature).
         privileged_critic: add ``obs["critic"]``, the object state, for the critic.
         residual_frame: the residual's frame (see the module docstring).
+        image_features: whether the residual reads the BC pass's fused features (:class:`ResidualInputs`).
     """
 
     def __init__(
@@ -169,10 +174,11 @@ class ResidualEnv(gym.Wrapper):
         horizon: int,
         privileged_critic: bool = True,
         residual_frame: str = "action",
+        image_features: bool = True,
     ):
         super().__init__(env)
         self.scale = _check_scale(scale)
-        self.inputs = ResidualInputs(bc, horizon, residual_frame)
+        self.inputs = ResidualInputs(bc, horizon, residual_frame, image_features)
         self.instruction = instruction
         self.privileged_critic = bool(privileged_critic)
         spaces = {POLICY_KEY: gym.spaces.Box(-np.inf, np.inf, (self.inputs.dim,), np.float32)}
@@ -298,7 +304,7 @@ class ResidualPolicy:
     Args:
         bc: the BC policy (a copy is kept).
         actor: the :class:`ResidualActorCritic` (a frozen copy of its mean network is kept).
-        scale, horizon, residual_frame: as in training (:class:`ResidualEnv`).
+        scale, horizon, residual_frame, image_features: as in training (:class:`ResidualEnv`).
         label: the name in result tables.
     """
 
@@ -310,8 +316,9 @@ class ResidualPolicy:
         horizon: int,
         label: str,
         residual_frame: str = "action",
+        image_features: bool = True,
     ):
-        self.inputs = ResidualInputs(copy.deepcopy(bc).cpu(), horizon, residual_frame)
+        self.inputs = ResidualInputs(copy.deepcopy(bc).cpu(), horizon, residual_frame, image_features)
         # the deterministic actor alone (the SB3 policy also holds its last distribution, whose
         # tensors after an update carry autograd history and cannot be copied)
         self.actor = copy.deepcopy(nn.Sequential(actor.mlp_extractor.policy_net, actor.action_net)).cpu().eval()

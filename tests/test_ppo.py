@@ -242,6 +242,45 @@ def test_residual_env_renders_once_per_chunk_and_acts_the_same(bc_policies):
     assert renders[1] == 13 and renders[0] == 1 + 12 // k  # reset + one frame per chunk
 
 
+def test_ppo_finetune_recipe_experiment_on_held_out_training_views(bc_policies, tmp_path):
+    """test=false skips the test grid; PPO on train90's 3 views is checked on train45's 5 (BC's
+    training views), the 2 it skipped marked unseen; the residual without image features is its own run."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    command = [
+        sys.executable,
+        str(root / "experiments" / "ppo_finetune.py"),
+        f"init={bc_policies['camvla']}",
+        "debug=ppo_smoke",
+        f"out_root={tmp_path}",
+        "ppo.n_envs=1",
+        "ppo.progress_bar=false",
+        "eval.workers=1",
+        "eval.progress=false",
+        "test=false",
+        "ppo.views=train90",
+        "select.views=train45",
+        "ppo.residual_image_features=false",
+    ]
+    for attempt in range(2):
+        done = subprocess.run([*command, *(["resume=true"] if attempt else [])], capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr[-3000:]
+    run = tmp_path / "Lift_Panda" / "camera_residual_noimage" / "seed0"
+    assert "is finished" in done.stdout + done.stderr
+    assert not {"eval_before", "eval_after", "eval_test_iid"} & {p.name for p in run.iterdir()}
+    for who in ("bc", "after"):
+        select = json.loads((run / "eval_select" / who / "results.json").read_text())
+        seen = {v["azimuth_deg"]: v["seen"] for v in select["per_view"]}
+        assert seen == {-90.0: True, -45.0: False, 0.0: True, 45.0: False, 90.0: True}
+    assert "selection set: after PPO" in (run / "results.md").read_text()
+    info = json.loads((run / "run.json").read_text())
+    assert info["ppo_config"]["residual_image_features"] is False
+
+
 @pytest.mark.parametrize("frame", ["camera", "base"])
 def test_ppo_finetune_script_smoke_per_frame(bc_policies, tmp_path, frame):
     """``experiments/ppo_finetune.py debug=ppo_smoke``: before, the start check, PPO, after, the table;

@@ -118,6 +118,23 @@ def test_residual_observation_and_scaled_clipped_action(bc):
     assert obs["policy"][-1] == pytest.approx(1 / 20)
 
 
+def test_without_image_features_the_residual_sees_the_rest_unchanged(bc):
+    """image_features=False drops the BC pass's fused features and keeps the BC action, proprio, chunk
+    position and time exactly as with them; the evaluation object builds the same observation."""
+    with_features = ResidualEnv(ObjectEnv(), copy.deepcopy(bc), INSTRUCTION, scale=0.1, horizon=20)
+    without = ResidualEnv(ObjectEnv(), copy.deepcopy(bc), INSTRUCTION, 0.1, 20, image_features=False)
+    full, _ = with_features.reset(seed=3)
+    blind, _ = without.reset(seed=3)
+    d = bc.config.hidden[-1]
+    assert blind["policy"].shape == (without.inputs.dim,) == (full["policy"].size - d,)
+    np.testing.assert_array_equal(blind["policy"], full["policy"][d:])
+    for _ in range(3):
+        residual = np.full(7, 0.5, np.float32)
+        full, *_ = with_features.step(residual)
+        blind, *_ = without.step(residual)
+        np.testing.assert_allclose(blind["policy"], full["policy"][d:], atol=1e-6)
+
+
 def test_a_base_frame_residual_is_turned_with_the_predicted_rotation(bc):
     """residual_frame="base": the camera-frame action sent on is ``a_bc + 0.1 R^T r`` (position and
     rotation; the gripper as is), R the head's rotation of the chunk's pass, so that the wrapper's

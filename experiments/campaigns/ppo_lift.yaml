@@ -4,7 +4,7 @@
 # a CamVLA BC seed ~2.2 h, a baseline seed ~1.7 h, a PPO seed ~2 h of training + evaluations.
 #   python experiments/campaign.py experiments/campaigns/ppo_lift.yaml [--status]
 # then: python experiments/report.py --bc outputs/competence --competence outputs/competence --out reports
-archive: [outputs/competence, outputs/ppo]
+archive: [outputs/competence, outputs/ppo, outputs/ppo_recipe]
 jobs:
   - name: bc_camvla_seed0
     run: bc.py env=Lift policy=camvla "seeds=[0]" eval.episodes=20 out_root=outputs/competence eval.progress=false
@@ -39,6 +39,25 @@ jobs:
   - name: bc_baseline_seed0
     run: bc.py env=Lift policy=baseline "seeds=[0]" eval.episodes=20 out_root=outputs/competence eval.progress=false
     done: outputs/competence/Lift_Panda/baseline/seed0/run.json
+  # Recipe experiment (training views only): camera seed 2 fitted its 13 training views and lost at the
+  # unseen ones between them. PPO on every other training view (train30), checked on all 13 (the six it
+  # skipped are held out from PPO, not from BC), with and without the BC image features in the residual.
+  - name: heldout30_camera_seed2
+    run: >-
+      ppo_finetune.py env=Lift action_frame=camera seed=2 init=outputs/competence/Lift_Panda/camvla/seed2/train/policy.pt
+      ppo.view_sampling=failures ppo.total_timesteps=200000 ppo.views=train30 select.views=train15 test=false
+      name=heldout30_camera_residual_hardviews resume=true out_root=outputs/ppo_recipe eval.workers=2
+      ppo.progress_bar=false eval.progress=false
+    done: outputs/ppo_recipe/Lift_Panda/heldout30_camera_residual_hardviews/seed2/eval_select/after/results.json
+    env: {OMP_NUM_THREADS: "1"}
+  - name: heldout30_camera_noimage_seed2
+    run: >-
+      ppo_finetune.py env=Lift action_frame=camera seed=2 init=outputs/competence/Lift_Panda/camvla/seed2/train/policy.pt
+      ppo.view_sampling=failures ppo.total_timesteps=200000 ppo.views=train30 select.views=train15 test=false
+      ppo.residual_image_features=false name=heldout30_camera_residual_noimage_hardviews resume=true
+      out_root=outputs/ppo_recipe eval.workers=2 ppo.progress_bar=false eval.progress=false
+    done: outputs/ppo_recipe/Lift_Panda/heldout30_camera_residual_noimage_hardviews/seed2/eval_select/after/results.json
+    env: {OMP_NUM_THREADS: "1"}
   - name: ppo_base_seed0
     run: >-
       ppo_finetune.py env=Lift action_frame=base seed=0 init=outputs/competence/Lift_Panda/baseline/seed0/train/policy.pt

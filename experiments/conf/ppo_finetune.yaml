@@ -19,6 +19,8 @@ device: auto
 resume: false           # continue a killed run, or start it if it has no checkpoint yet (finished evaluations
                         # are read back; a finished run is only re-reported): re-running a sweep does what is missing
 overwrite: false        # delete an existing run folder of the same name first
+test: true              # false: no test-grid evaluation (eval_before/, eval_after/, eval_test_iid/): a recipe
+                        # experiment, judged on the selection set only
 
 # ppo.* and eval.* default to policies.ppo.PPOConfig and evaluation.EvalConfig (experiments/defaults.py);
 # only what fine-tuning needs differently is set here
@@ -34,6 +36,8 @@ curve:                  # deterministic rollouts every ppo.eval_every env steps
 select:                 # training views only, to compare recipes without the test grid (eval_select/)
   episodes: 20          # per training view, each on its own placement: BC and the fine-tuned policy
   seed: 3100000         # disjoint from the curve's (3,000,000 + <100), the test's and the BC selection's
+  views: null           # null: PPO's training views (ppo.views). A grid name (train15) when PPO trains on fewer
+                        # (ppo.views=train30): the BC training views PPO skipped are its held-out ("unseen") ones
 test_iid:               # the test grid again, every episode its own placement (eval_test_iid/): BC and fine-tuned.
   episodes: 10          # per view. eval's test shares its 20 placements across all views, so its 740 episodes
   seed: 4000000         # hold 20 independent placements; these 370 hold 370. 0 = skip. Disjoint from all others
