@@ -42,10 +42,11 @@ jobs:
   # Recipe experiment (training views only): camera seed 2 fitted its 13 training views and lost at the
   # unseen ones between them. PPO on every other training view (train30), checked on all 13 (the six it
   # skipped are held out from PPO, not from BC), with and without the BC image features in the residual.
+  # 40 placements per view (6 held-out views x 40 = 240 paired episodes against BC there).
   - name: heldout30_camera_seed2
     run: >-
       ppo_finetune.py env=Lift action_frame=camera seed=2 init=outputs/competence/Lift_Panda/camvla/seed2/train/policy.pt
-      ppo.view_sampling=failures ppo.total_timesteps=200000 ppo.views=train30 select.views=train15 test=false
+      ppo.view_sampling=failures ppo.total_timesteps=200000 ppo.views=train30 select.views=train15 select.episodes=40 test=false
       name=heldout30_camera_residual_hardviews resume=true out_root=outputs/ppo_recipe eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo_recipe/Lift_Panda/heldout30_camera_residual_hardviews/seed2/eval_select/after/results.json
@@ -53,7 +54,7 @@ jobs:
   - name: heldout30_camera_noimage_seed2
     run: >-
       ppo_finetune.py env=Lift action_frame=camera seed=2 init=outputs/competence/Lift_Panda/camvla/seed2/train/policy.pt
-      ppo.view_sampling=failures ppo.total_timesteps=200000 ppo.views=train30 select.views=train15 test=false
+      ppo.view_sampling=failures ppo.total_timesteps=200000 ppo.views=train30 select.views=train15 select.episodes=40 test=false
       ppo.residual_image_features=false name=heldout30_camera_residual_noimage_hardviews resume=true
       out_root=outputs/ppo_recipe eval.workers=2 ppo.progress_bar=false eval.progress=false
     done: outputs/ppo_recipe/Lift_Panda/heldout30_camera_residual_noimage_hardviews/seed2/eval_select/after/results.json
