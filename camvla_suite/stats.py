@@ -77,6 +77,12 @@ def _wilson(p: float, n: float, z: float) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def _cluster_index(clusters: Sequence[Hashable]) -> tuple[np.ndarray, int]:
+    """Each element's cluster number (0, 1, ... in order of first appearance) and the number of clusters."""
+    keys: dict[Hashable, int] = {}
+    return np.array([keys.setdefault(c, len(keys)) for c in clusters]), len(keys)
+
+
 def clustered_interval(successes: Sequence[bool], clusters: Sequence[Hashable], z: float = Z95) -> dict[str, Any]:
     """Wilson interval of episodes grouped in clusters (e.g. by initial placement), at the effective
     sample size ``n_eff = n / deff``.
@@ -101,9 +107,8 @@ def clustered_interval(successes: Sequence[bool], clusters: Sequence[Hashable], 
         raise ValueError(
             f"clustered_interval needs equally many outcomes and cluster keys, got {y.size} and {len(clusters)}"
         )
-    keys = {}
-    index = np.array([keys.setdefault(c, len(keys)) for c in clusters])
-    k, n = len(keys), float(y.size)
+    index, k = _cluster_index(clusters)
+    n = float(y.size)
     p = float(y.mean())
     deff = 1.0
     if 1 < k < y.size and 0.0 < p < 1.0:
@@ -135,9 +140,8 @@ def sign_flip_test(
     if a.shape != b.shape or a.ndim != 1 or a.size == 0 or len(clusters) != a.size:
         sizes = f"{a.size}, {b.size}, {len(clusters)}"
         raise ValueError(f"sign_flip_test needs equally long, non-empty a, b and clusters, got {sizes}")
-    keys = {}
-    index = np.array([keys.setdefault(c, len(keys)) for c in clusters])
-    d = np.bincount(index, weights=a - b, minlength=len(keys))
+    index, k = _cluster_index(clusters)
+    d = np.bincount(index, weights=a - b, minlength=k)
     d = d[d != 0]
     observed = abs(float(d.sum()))
     if d.size == 0:
@@ -148,7 +152,7 @@ def sign_flip_test(
     else:
         signs = np.random.default_rng(0).choice([-1.0, 1.0], size=(int(draws), d.size))
         p = float((np.sum(np.abs(signs @ d) >= observed - 1e-9) + 1) / (int(draws) + 1))
-    return {"n": int(a.size), "clusters": len(keys), "difference": float((a - b).mean()), "p_value": p}
+    return {"n": int(a.size), "clusters": k, "difference": float((a - b).mean()), "p_value": p}
 
 
 def _t95(dof: int) -> float:

@@ -261,19 +261,18 @@ def main(cfg: DictConfig) -> dict:
         out = finetune(pcfg, evaluate_fn=lambda policy, step: curve_eval(policy, None))
     after_dir = run_dir / "eval_after"
     finetuned = finetuned_policy(pcfg, f"{name} after PPO")  # for the test grid and the selection set
-    if not cfg.test:
-        pass
-    elif (after_dir / "results.json").is_file():
-        results.append(load_results(after_dir / "results.json"))
-    else:
-        results.append(
-            evaluate(finetuned, spec, test_cfg(after_dir), instruction=instruction, train_azimuths=train_azimuths)
-        )
-    earlier = {int(p.parent.name.removeprefix("eval_after_")): p for p in run_dir.glob("eval_after_*/results.json")}
-    for steps, path in sorted(earlier.items()):
-        res = load_results(path)
-        res["policy"] = {**res["policy"], "label": f"{name} after {steps:,} env steps"}
-        results.insert(len(results) - 1, res)  # before the last budget's
+    if cfg.test:
+        earlier = {int(p.parent.name.removeprefix("eval_after_")): p for p in run_dir.glob("eval_after_*/results.json")}
+        for steps, path in sorted(earlier.items()):
+            res = load_results(path)
+            res["policy"] = {**res["policy"], "label": f"{name} after {steps:,} env steps"}
+            results.append(res)
+        if (after_dir / "results.json").is_file():
+            results.append(load_results(after_dir / "results.json"))
+        else:
+            results.append(
+                evaluate(finetuned, spec, test_cfg(after_dir), instruction=instruction, train_azimuths=train_azimuths)
+            )
     if init is not None:
         # recipes are compared on the selection set: BC and the fine-tuned policy on training views only
         # (select.views: BC's training views when PPO trains on fewer; those it skipped are marked unseen)

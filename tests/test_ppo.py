@@ -242,33 +242,43 @@ def test_residual_env_renders_once_per_chunk_and_acts_the_same(bc_policies):
     assert renders[1] == 13 and renders[0] == 1 + 12 // k  # reset + one frame per chunk
 
 
-def test_ppo_finetune_recipe_experiment_on_held_out_training_views(bc_policies, tmp_path):
-    """test=false skips the test grid; PPO on train90's 3 views is checked on train45's 5 (BC's
-    training views), the 2 it skipped marked unseen; the residual without image features is its own run."""
-    import json
-    import subprocess
+def _smoke_command(init, out_root, *options) -> list[str]:
+    """``experiments/ppo_finetune.py debug=ppo_smoke`` from ``init`` into ``out_root``, one worker each."""
     import sys
     from pathlib import Path
 
-    root = Path(__file__).resolve().parents[1]
-    command = [
+    script = Path(__file__).resolve().parents[1] / "experiments" / "ppo_finetune.py"
+    return [
         sys.executable,
-        str(root / "experiments" / "ppo_finetune.py"),
-        f"init={bc_policies['camvla']}",
+        str(script),
+        f"init={init}",
         "debug=ppo_smoke",
-        f"out_root={tmp_path}",
+        f"out_root={out_root}",
         "ppo.n_envs=1",
         "ppo.progress_bar=false",
         "eval.workers=1",
         "eval.progress=false",
-        "test=false",
-        "ppo.views=train90",
-        "select.views=train45",
-        "ppo.residual_image_features=false",
+        *options,
     ]
+
+
+def _run_smoke_twice(command: list[str]):
+    """Runs ``command``, then again with resume=true (which only re-reports); returns the second run."""
+    import subprocess
+
     for attempt in range(2):
         done = subprocess.run([*command, *(["resume=true"] if attempt else [])], capture_output=True, text=True)
         assert done.returncode == 0, done.stderr[-3000:]
+    return done
+
+
+def test_ppo_finetune_recipe_experiment_on_held_out_training_views(bc_policies, tmp_path):
+    """test=false skips the test grid; PPO on train90's 3 views is checked on train45's 5 (BC's
+    training views), the 2 it skipped marked unseen; the residual without image features is its own run."""
+    import json
+
+    options = ["test=false", "ppo.views=train90", "select.views=train45", "ppo.residual_image_features=false"]
+    done = _run_smoke_twice(_smoke_command(bc_policies["camvla"], tmp_path, *options))
     run = tmp_path / "Lift_Panda" / "camera_residual_noimage" / "seed0"
     assert "is finished" in done.stdout + done.stderr
     assert not {"eval_before", "eval_after", "eval_test_iid"} & {p.name for p in run.iterdir()}
@@ -291,22 +301,10 @@ def test_ppo_finetune_script_smoke_per_frame(bc_policies, tmp_path, frame):
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
-    init = bc_policies["camvla" if frame == "camera" else "baseline"]
-    command = [
-        sys.executable,
-        str(root / "experiments" / "ppo_finetune.py"),
-        f"action_frame={frame}",
-        f"init={init}",
-        "debug=ppo_smoke",
-        f"out_root={tmp_path}",
-        "ppo.n_envs=1",
-        "ppo.progress_bar=false",
-        "eval.workers=1",
-        "eval.progress=false",
-    ]
-    for attempt in range(2):
-        done = subprocess.run([*command, *(["resume=true"] if attempt else [])], capture_output=True, text=True)
-        assert done.returncode == 0, done.stderr[-3000:]
+    command = _smoke_command(
+        bc_policies["camvla" if frame == "camera" else "baseline"], tmp_path, f"action_frame={frame}"
+    )
+    done = _run_smoke_twice(command)
     run = tmp_path / "Lift_Panda" / f"{frame}_residual" / "seed0"
     info = json.loads((run / "run.json").read_text())
     assert info["timesteps"] == 128 and "is finished" in done.stdout + done.stderr
