@@ -19,6 +19,7 @@ from evaluation.harness import (  # noqa: F401 - the public API, listed once in 
     relative_drops,
     rollout,
     summarize,
+    write_results,
 )
 
 __all__ = harness.__all__

@@ -77,6 +77,7 @@ __all__ = [
     "relative_drops",
     "rollout",
     "summarize",
+    "write_results",
 ]
 
 log = logging.getLogger(__name__)

@@ -22,7 +22,9 @@ must match it), ``eval_after/`` (the fine-tuned policy on the test grid), ``eval
 (BC and the fine-tuned policy on the training views only, ``select.episodes`` placements each, disjoint
 from every other set: where recipes are compared), ``eval_test_iid/{bc,after}`` (both on the test grid
 again, every episode its own placement: the main test shares its ``eval.episodes`` placements across all
-views, so its episodes are clustered), ``results.md``, ``run.json``.
+views, so its episodes are clustered), ``results.md``, ``run.json``. The BC policy's selection and
+independent-placement evaluations are also kept beside it (``<init's folder>/ppo_evals/``): its other PPO
+runs on the same episodes (another seed of PPO, another recipe) read them instead of rolling out again.
 
 A finished run re-run with ``resume=true`` and a larger ``ppo.total_timesteps`` continues training
 from its checkpoint (constant learning rates: the same run as one started at the larger budget); its
@@ -109,6 +111,41 @@ def reusable_before(init: Path, wanted: dict, train_interval: int) -> dict | Non
     return results if all(have.get(k) == wanted.get(k) for k in SAME_TEST_EPISODES) else None
 
 
+#: EvalConfig fields that do not change an episode's outcome (only where it is written or how it is labelled)
+NOT_OUTCOME = ("seen_azimuths", "train_interval_deg", "workers", "progress", "videos", "video_scale", "out_dir")
+
+
+def bc_eval_cache(init: Path, config, spec, instruction: str) -> Path:
+    """Where the frozen BC policy ``init``'s evaluation under ``config`` is kept for all its PPO runs:
+    ``<init's folder>/ppo_evals/<digest>/results.json``, the digest of the policy file's bytes (a
+    retrained policy misses), the env and every ``config`` field that decides the episodes (not the
+    seen/unseen labels, which each run sets anew: :func:`relabel`)."""
+    import hashlib
+
+    key = {k: v for k, v in config.to_dict().items() if k not in NOT_OUTCOME}
+    key.update(
+        policy_sha256=hashlib.sha256(Path(init).read_bytes()).hexdigest(),
+        env=dataclasses.asdict(spec),
+        instruction=instruction,
+    )
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    return Path(init).parent / "ppo_evals" / digest / "results.json"
+
+
+def relabel(results: dict, config, train_azimuths) -> dict:
+    """``results`` (episodes measured under another run's seen/unseen labels) summarised under ``config``'s."""
+    from evaluation import summarize
+
+    grid = config.grid()
+    return {
+        **results,
+        "config": config.to_dict(),
+        "train_azimuths": [float(a) for a in train_azimuths],
+        "grid": grid.name,
+        **summarize(results["episodes"], grid, train_azimuths),
+    }
+
+
 @hydra.main(config_path="conf", config_name="ppo_finetune", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
     from camvla_suite.data.demos import EnvSpec
@@ -116,7 +153,7 @@ def main(cfg: DictConfig) -> dict:
     from camvla_suite.stats import format_rate
     from camvla_suite.tasks import get_task
     from camvla_suite.views import ViewGrid
-    from evaluation import EvalConfig, evaluate, format_table, load_results
+    from evaluation import EvalConfig, evaluate, format_table, load_results, write_results
     from policies import CamVLALite, PolicyConfig
     from policies.ppo import CHECKPOINT, PPOConfig, finetune, finetuned_policy
 
@@ -192,12 +229,24 @@ def main(cfg: DictConfig) -> dict:
 
     def distinct_eval(policy, out: Path, block: DictConfig, views: EvalConfig) -> dict:
         """``policy`` on the views of ``views``, ``block.episodes`` per view, every episode its own placement
-        (kept in ``out``)."""
+        (kept in ``out``). The frozen BC policy (``init``) is measured once per set of episodes for all its
+        PPO runs (:func:`bc_eval_cache`)."""
         if (out / "results.json").is_file():
             return load_results(out / "results.json")
         options = {"episodes": int(block.episodes), "seed": int(block.seed), "placements": "distinct"}
         config = dataclasses.replace(views, **options, videos=0, progress=False, out_dir=out)
-        return evaluate(policy, spec, config, instruction=instruction, train_azimuths=train_azimuths)
+        if policy != init:
+            return evaluate(policy, spec, config, instruction=instruction, train_azimuths=train_azimuths)
+        # the frozen BC policy: another PPO run of it may have measured these very episodes already
+        cache = bc_eval_cache(Path(init), config, spec, instruction)
+        if cache.is_file():
+            log.info("%s: BC's episodes from %s", out, cache.parent)
+            result = relabel(load_results(cache), config, train_azimuths)
+            write_results(result, out)
+            return result
+        result = evaluate(policy, spec, config, instruction=instruction, train_azimuths=train_azimuths)
+        write_json(cache, result)
+        return result
 
     def curve_eval(policy, out: Path | None) -> list[dict]:
         rows = []

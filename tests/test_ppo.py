@@ -1,6 +1,7 @@
 """SB3 bridge and PPO fine-tuning: the BC-initialised actor equals the BC policy; smoke runs, resume."""
 
 import csv
+import shutil
 
 import numpy as np
 import pytest
@@ -262,12 +263,15 @@ def _smoke_command(init, out_root, *options) -> list[str]:
     ]
 
 
+TEXT = {"capture_output": True, "text": True}
+
+
 def _run_smoke_twice(command: list[str]):
     """Runs ``command``, then again with resume=true (which only re-reports); returns the second run."""
     import subprocess
 
     for attempt in range(2):
-        done = subprocess.run([*command, *(["resume=true"] if attempt else [])], capture_output=True, text=True)
+        done = subprocess.run([*command, *(["resume=true"] if attempt else [])], **TEXT)
         assert done.returncode == 0, done.stderr[-3000:]
     return done
 
@@ -276,6 +280,7 @@ def test_ppo_finetune_recipe_experiment_on_held_out_training_views(bc_policies, 
     """test=false skips the test grid; PPO on train90's 3 views is checked on train45's 5 (BC's
     training views), the 2 it skipped marked unseen; the residual without image features is its own run."""
     import json
+    import subprocess
 
     options = ["test=false", "ppo.views=train90", "select.views=train45", "ppo.residual_image_features=false"]
     done = _run_smoke_twice(_smoke_command(bc_policies["camvla"], tmp_path, *options))
@@ -289,6 +294,68 @@ def test_ppo_finetune_recipe_experiment_on_held_out_training_views(bc_policies, 
     assert "selection set: after PPO" in (run / "results.md").read_text()
     info = json.loads((run / "run.json").read_text())
     assert info["ppo_config"]["residual_image_features"] is False
+    # BC's selection episodes are kept beside the policy for its other PPO runs: re-measured from there
+    first = json.loads((run / "eval_select" / "bc" / "results.json").read_text())
+    shutil.rmtree(run / "eval_select" / "bc")
+    done = subprocess.run([*_smoke_command(bc_policies["camvla"], tmp_path, *options), "resume=true"], **TEXT)
+    assert done.returncode == 0 and "BC's episodes from" in done.stdout + done.stderr, done.stderr[-3000:]
+    again = json.loads((run / "eval_select" / "bc" / "results.json").read_text())
+    assert again["episodes"] == first["episodes"] and again["per_view"] == first["per_view"]
+
+
+def test_bc_evaluation_cache_key_is_the_episodes_and_the_policy_bytes(bc_policies, tmp_path):
+    """Two runs share BC's evaluation exactly when their episodes are the same (views, placements,
+    hand-eye, rendering, env, instruction) and the policy file is; seen labels and workers do not count,
+    and the shared episodes are summarised under the reading run's seen views."""
+    import dataclasses
+    import sys
+    from pathlib import Path
+
+    from camvla_suite.data.demos import EnvSpec
+    from evaluation import EvalConfig, summarize
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    import ppo_finetune
+
+    init = tmp_path / "train" / "policy.pt"
+    init.parent.mkdir()
+    shutil.copy(bc_policies["camvla"], init)
+    spec = EnvSpec("Lift", horizon=150)
+    views = [-90.0, -45.0, 0.0, 45.0, 90.0]
+    config = EvalConfig(views=views, seen_azimuths=[-90.0, 0.0, 90.0], episodes=2, seed=7, placements="distinct")
+
+    def key(c, instruction=INSTRUCTION, env=spec):
+        return ppo_finetune.bc_eval_cache(init, c, env, instruction)
+
+    path = key(config)
+    assert path.parent.parent == init.parent / "ppo_evals"
+    relabelled = dataclasses.replace(config, seen_azimuths=views, workers=1, progress=False, out_dir=tmp_path)
+    assert key(relabelled) == path
+    for change in ({"episodes": 3}, {"seed": 8}, {"hand_eye": "ground_truth"}, {"render_quality": "full"}):
+        assert key(dataclasses.replace(config, **change)) != path, change
+    assert key(config, instruction="stack the cubes") != path
+    assert key(config, env=dataclasses.replace(spec, base_yaw_deg=90.0)) != path
+    init.write_bytes(init.read_bytes() + b"retrained")
+    assert key(config) != path
+
+    episodes = [
+        {
+            "view_index": i,
+            "azimuth_deg": a,
+            "episode": 0,
+            "seed": 7 + 2 * i,
+            "success": i % 2 == 0,
+            "length": 50,
+            "rot_err_deg": 1.0,
+            "trans_err_cm": 0.5,
+        }
+        for i, a in enumerate(views)
+    ]
+    measured = {"config": config.to_dict(), "episodes": episodes, **summarize(episodes, config.grid(), [-90, 0, 90])}
+    assert measured["summary"]["views_unseen"] == 2
+    out = ppo_finetune.relabel(measured, relabelled, views)
+    assert out["summary"]["views_unseen"] == 0 and out["summary"]["success_seen"] == 0.6
+    assert out["config"]["seen_azimuths"] == views and out["episodes"] == episodes
 
 
 @pytest.mark.parametrize("frame", ["camera", "base"])
