@@ -196,6 +196,7 @@ def write_report(
     out: Path,
     ablations_root: Path | None = None,
     competence_roots: list[Path] | None = None,
+    ppo_recipe_root: Path | None = None,
 ) -> Path:
     """Write ``out/README.md`` and the ablation pages it links; returns the index's path."""
     out.mkdir(parents=True, exist_ok=True)
@@ -254,7 +255,7 @@ def write_report(
         he = plot_hand_eye(main_runs, out / f"bc_{group}_hand_eye_error.png")
         if he is not None:
             page += [f"### Hand-eye error vs azimuth ({group})", "", f"![hand-eye error]({he.name})", ""]
-    ppo = report_ppo.page(ppo_root, out)
+    ppo = report_ppo.page(ppo_root, out, ppo_recipe_root or report_ppo.RECIPE_ROOT)
     if ppo is not None:
         (out / "ppo.md").write_text(ppo + "\n")
         page += ["## PPO fine-tuning", "", "- [Residual PPO on the BC policies, camera vs base frame](ppo.md)", ""]
@@ -268,6 +269,7 @@ def main(argv=None) -> None:
     parser.add_argument("--bc", default="outputs/bc", type=Path)
     parser.add_argument("--ablations", default="outputs/ablations", type=Path)
     parser.add_argument("--ppo", default="outputs/ppo", type=Path)
+    parser.add_argument("--ppo-recipe", default=None, type=Path, help="PPO recipe experiments (test=false)")
     parser.add_argument(
         "--competence",
         nargs="+",
@@ -277,7 +279,7 @@ def main(argv=None) -> None:
     )
     parser.add_argument("--out", default="reports", type=Path)
     args = parser.parse_args(argv)
-    print(f"wrote {write_report(args.bc, args.ppo, args.out, args.ablations, args.competence)}")
+    print(f"wrote {write_report(args.bc, args.ppo, args.out, args.ablations, args.competence, args.ppo_recipe)}")
 
 
 if __name__ == "__main__":

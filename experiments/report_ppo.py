@@ -13,8 +13,11 @@ writes ``ppo.md`` with
 - ``ppo_<group>_diagnostics.png``: the critic's explained variance (on each fresh rollout, before it
   is fitted), the approximate KL and the clip fraction per update.
 
+- recipe experiments (``--recipe``, runs with ``test=false``): BC -> fine-tuned on the training views
+  PPO skipped and on those it trained on, and the recipes against each other on the same episodes.
+
 Usage:
-    python experiments/report_ppo.py --ppo outputs/ppo --out reports
+    python experiments/report_ppo.py --ppo outputs/ppo --recipe outputs/ppo_recipe --out reports
 """
 
 from __future__ import annotations
@@ -46,6 +49,8 @@ from camvla_suite.stats import (  # noqa: E402
 from evaluation import load_results  # noqa: E402
 
 SPLITS = ("train_views", "unseen_views")
+#: where ``ppo_finetune.py ... test=false out_root=outputs/ppo_recipe`` keeps the recipe experiments
+RECIPE_ROOT = Path("outputs/ppo_recipe")
 #: runs whose gains (after - before on the test grid) are compared, seed k against seed k: the two
 #: action frames (uniform view draw, and the hard-view curriculum), the residual read in the base frame
 #: against the camera frame's own, and the curriculum against the uniform draw in each frame
@@ -309,6 +314,61 @@ def gains_table(runs: dict[str, list[dict]]) -> str:
     return "\n".join(ablations._table(header, rows))
 
 
+def _select_split(entry: dict, seen: bool, policy: str = "select_after", against: str = "select_bc"):
+    """``(a, b)``: ``policy``'s and ``against``'s outcomes on the same selection-set episodes, on the
+    views PPO trained on (``seen``) or on the training views of BC it skipped (not ``seen``)."""
+    views = [v["azimuth_deg"] for v in entry[policy]["per_view"] if v["seen"] == seen]
+    if not views:
+        return [], []
+    _, a, b = matched_episodes(entry[policy]["episodes"], entry[against]["episodes"], views)
+    return a, b
+
+
+def _paired_cell(a: list[bool], b: list[bool]) -> str:
+    """``b``'s successes -> ``a``'s rate [Wilson], the failure rate's change and McNemar's p (every
+    selection-set episode has its own placement, so the episodes are independent pairs)."""
+    if not a:
+        return "n/a"
+    n, kb, ka = len(a), sum(b), sum(a)
+    change = f", failures {(n - ka) / (n - kb):.2f}x" if kb < n else ""
+    return f"{kb}/{n} -> {format_rate(ka / n, n)}{change}; p = {mcnemar(a, b)['p_value']:.2g}"
+
+
+def recipe_table(runs: dict[str, list[dict]]) -> str:
+    """Recipe experiments (``test=false``): judged on BC's training views alone (``eval_select/``), split
+    into the views PPO trained on and those it skipped (``select.views`` wider than ``ppo.views``), BC
+    against the fine-tuned policy on the same episodes; then every two runs of one seed against each other."""
+    header = ["run", "seed", "env steps", "held-out training views: BC -> after", "PPO's training views: BC -> after"]
+    header += ["PPO wall time"]
+    rows, done = [], defaultdict(dict)
+    for name, entries in runs.items():
+        for e in entries:
+            if not (e["select_bc"] and e["select_after"]):
+                continue
+            done[e["seed"]][name] = e
+            cells = [_paired_cell(*_select_split(e, seen)) for seen in (False, True)]
+            minutes = _minutes_cell([e["seconds"] / 60] if e["seconds"] else [])
+            rows.append([name, e["seed"], f"{e['timesteps']:,}" if e["timesteps"] else "n/a", *cells, minutes])
+    if not rows:
+        return ""
+    lines = ablations._table(header, rows)
+    pairs = []
+    for seed, named in sorted(done.items()):
+        names = sorted(named)
+        for i, a in enumerate(names):
+            for b in names[i + 1 :]:
+                x, y = _select_split({**named[a], "select_bc": named[b]["select_after"]}, False)
+                if x:
+                    pair = mcnemar(x, y)
+                    pairs.append(
+                        f"- seed {seed}, held-out views: {a} {sum(x)}/{len(x)} vs {b} {sum(y)}/{len(y)}, "
+                        f"{pair['a_only']} vs {pair['b_only']} discordant, McNemar p = {pair['p_value']:.2g}"
+                    )
+    if pairs:
+        lines += ["The recipes against each other on the same held-out episodes:", "", *pairs]
+    return "\n".join(lines)
+
+
 #: a side view, for the failure table: where the camera-frame policy's failures concentrate
 SIDE_VIEW_DEG = 65.0
 
@@ -449,9 +509,10 @@ def plot_diagnostics(runs: dict[str, list[dict]], path: Path) -> Path:
     return ablations.figure(path, 3, draw, "PPO diagnostics per update (every seed)", width=4.5)
 
 
-def page(root: Path, out: Path) -> str | None:
+def page(root: Path, out: Path, recipe_root: Path | None = None) -> str | None:
     groups = load_runs(root)
-    if not groups:
+    recipes = load_runs(recipe_root) if recipe_root is not None and recipe_root.is_dir() else {}
+    if not groups and not recipes:
         return None
     lines = [
         "# PPO fine-tuning of the BC policies",
@@ -487,16 +548,30 @@ def page(root: Path, out: Path) -> str | None:
         success = plot_success(runs, out / f"ppo_{group}_success.png")
         diagnostics = plot_diagnostics(runs, out / f"ppo_{group}_diagnostics.png")
         lines += [f"![success]({success.name})", "", f"![diagnostics]({diagnostics.name})", ""]
+    for group, runs in recipes.items():
+        table = recipe_table(runs)
+        if table:
+            lines += [f"## Recipe experiments, {group}: training views only ({recipe_root})", "", RECIPE_TEXT, ""]
+            lines += [table, ""]
     return "\n".join(lines)
+
+
+RECIPE_TEXT = (
+    "PPO trains on some of BC's training views and is checked on all of them (`select.views`), on the\n"
+    "selection set's placements (one per episode): the training views PPO skipped stand in for unseen\n"
+    "views without touching the test grid (`test=false`), so a recipe can be chosen there. Cells: BC's\n"
+    "successes -> the fine-tuned policy's rate [Wilson], the failure rate's change, McNemar's p (paired by episode)."
+)
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ppo", default="outputs/ppo", type=Path)
+    parser.add_argument("--recipe", default=RECIPE_ROOT, type=Path, help="recipe experiments (test=false)")
     parser.add_argument("--out", default="reports", type=Path)
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    text = page(args.ppo, args.out)
+    text = page(args.ppo, args.out, args.recipe)
     if text is None:
         print(f"no PPO runs under {args.ppo}")
         return

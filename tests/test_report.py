@@ -294,3 +294,26 @@ def test_ppo_page_tables_the_replayed_failure_modes(tmp_path):
         "| 5 (1 ended otherwise than recorded) | 1 | 2 | 1 | 1 | 2 / 4 | -2.0 (1) | -4.0 (1) | -3.0 (1) | -1.0 (1) |"
         in row
     )
+
+
+def test_ppo_page_tables_the_recipe_experiments_on_held_out_training_views(tmp_path):
+    """Runs with test=false (PPO on train90's 3 views, checked on train45's 5): BC -> after on the 2
+    views PPO skipped and on the 3 it trained on, and the two recipes against each other."""
+    import report_ppo
+
+    from evaluation import EvalConfig
+
+    grid = EvalConfig(views=[-90.0, -45.0, 0.0, 45.0, 90.0], seen_azimuths=[-90.0, 0.0, 90.0]).grid()
+    for name, held_out in (("heldout_residual", 0.75), ("heldout_residual_noimage", 1.0)):
+        run = tmp_path / "recipe" / "Lift_Panda" / name / "seed2"
+        write(run / "eval_select" / "bc" / "results.json", fake_results("bc", lambda a: 0.5, True, grid=grid))
+        after = fake_results("after", lambda a, h=held_out: 1.0 if a in (-90, 0, 90) else h, True, grid=grid)
+        write(run / "eval_select" / "after" / "results.json", after)
+        (run / "eval_curve.csv").write_text("timesteps,split,successes,episodes,success\n0,train_views,5,10,0.5\n")
+        write(run / "run.json", {"train_seconds": 1200.0, "timesteps": 1024, "ppo_config": {}})
+    page = report_ppo.page(tmp_path / "ppo", tmp_path, tmp_path / "recipe")
+    assert "## Recipe experiments, Lift_Panda" in page
+    row = next(line for line in page.splitlines() if line.startswith("| heldout_residual | 2 |"))
+    assert "| 4/8 -> 75.0% [" in row and "failures 0.50x; p = 0.5 |" in row  # held out: 4 -> 6 of 8
+    assert "| 6/12 -> 100.0% [" in row and "failures 0.00x" in row and "| 20 min |" in row  # trained on
+    assert "heldout_residual 6/8 vs heldout_residual_noimage 8/8, 0 vs 2 discordant, McNemar p = 0.5" in page
