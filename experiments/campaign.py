@@ -21,7 +21,7 @@ What the runner adds to the scripts' own resume:
   tree during a campaign of many hours changes no running job. ``--live`` runs the working tree.
 - **Skips** a job whose ``done`` file exists (a file its script writes only when it has finished).
 - **Archives** after every job that ran (``experiments/archive.py save`` of the campaign's
-  ``archive`` folders), so a finished run is in ``reports/runs/`` before the next job starts.
+  ``archive`` folders that exist by then), so a finished run is in ``reports/runs/`` before the next job starts.
 - **Records** one JSON line per job in ``outputs/campaign/<campaign>/jobs.jsonl``: command, commit,
   start, wall seconds, exit code; each job's output goes to ``.../logs/<job>.log``.
 - **Stops** at the first job that fails, with its exit code.
@@ -220,10 +220,12 @@ def run_campaign(
         with open(folder / "jobs.jsonl", "a") as f:
             f.write(json.dumps(record) + "\n")
         print(f"[campaign] {job.name}: exit {code} after {wall / 60:.1f} min", flush=True)
-        if campaign.archive:  # what finished is kept in git (reports/runs/) even when the job failed later on
-            saved = subprocess.run(
-                [sys.executable, str(root / "experiments" / "archive.py"), "save", *campaign.archive], cwd=root
-            )
+        # what finished is kept in git (reports/runs/) even when the job failed later on; a folder that a
+        # later job creates is not there yet
+        present = [folder for folder in campaign.archive if (root / folder).is_dir()]
+        if present:
+            archive = [sys.executable, str(root / "experiments" / "archive.py"), "save", *present]
+            saved = subprocess.run(archive, cwd=root)
             if saved.returncode != 0:
                 print(
                     f"[campaign] warning: archive.py save exited {saved.returncode}; the run is not archived",

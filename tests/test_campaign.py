@@ -48,8 +48,9 @@ def test_runs_what_is_missing_in_order_and_stops_at_a_failure(root: Path):
             {"name": "b", "run": "job.py out/b.json 3", "done": "out/b.json"},
             {"name": "c", "run": "job.py out/c.json", "done": "out/c.json"},
         ],
-        archive=["outputs/g"],
+        archive=["outputs/g", "outputs/made_later"],
     )
+    (root / "outputs" / "g").mkdir(parents=True)
     plan = campaign.load_campaign(path, scripts=root / "experiments")
     state = root / "state"
     code = campaign.run_campaign(plan, tree=root, commit="abc", root=root, state=state)
@@ -60,7 +61,8 @@ def test_runs_what_is_missing_in_order_and_stops_at_a_failure(root: Path):
     assert not (root / "out" / "c.json").exists()
     records = [json.loads(line) for line in (state / "plan" / "jobs.jsonl").read_text().splitlines()]
     assert [(r["job"], r["returncode"], r["commit"]) for r in records] == [("a", 0, "abc"), ("b", 3, "abc")]
-    assert (root / "archived.txt").read_text() == "save outputs/g\n" * 2  # after every job that ran
+    # after every job that ran, the archive folders that exist (outputs/made_later does not yet)
+    assert (root / "archived.txt").read_text() == "save outputs/g\n" * 2
 
     # fixed and started again: a is done and skipped, b and c run
     path.write_text(path.read_text().replace("out/b.json 3", "out/b.json"))
