@@ -59,6 +59,14 @@ jobs:
       out_root=outputs/ppo_recipe eval.workers=2 ppo.progress_bar=false eval.progress=false
     done: outputs/ppo_recipe/Lift_Panda/heldout30_camera_residual_noimage_hardviews/seed2/eval_select/after/results.json
     env: {OMP_NUM_THREADS: "1"}
+  # The baseline BC seeds do not depend on the residual's recipe: they run while the held-out results are
+  # read, and the base-frame PPO runs below take the recipe that wins there.
+  - name: bc_baseline_seed1
+    run: bc.py env=Lift policy=baseline "seeds=[0,1]" eval.episodes=20 out_root=outputs/competence eval.progress=false
+    done: outputs/competence/Lift_Panda/baseline/seed1/run.json
+  - name: bc_baseline_seed2
+    run: bc.py env=Lift policy=baseline "seeds=[0,1,2]" eval.episodes=20 out_root=outputs/competence eval.progress=false
+    done: outputs/competence/Lift_Panda/baseline/seed2/run.json
   - name: ppo_base_seed0
     run: >-
       ppo_finetune.py env=Lift action_frame=base seed=0 init=outputs/competence/Lift_Panda/baseline/seed0/train/policy.pt
@@ -66,9 +74,6 @@ jobs:
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed0/eval_after/results.json
     env: {OMP_NUM_THREADS: "1"}
-  - name: bc_baseline_seed1
-    run: bc.py env=Lift policy=baseline "seeds=[0,1]" eval.episodes=20 out_root=outputs/competence eval.progress=false
-    done: outputs/competence/Lift_Panda/baseline/seed1/run.json
   - name: ppo_base_seed1
     run: >-
       ppo_finetune.py env=Lift action_frame=base seed=1 init=outputs/competence/Lift_Panda/baseline/seed1/train/policy.pt
@@ -76,9 +81,6 @@ jobs:
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed1/eval_after/results.json
     env: {OMP_NUM_THREADS: "1"}
-  - name: bc_baseline_seed2
-    run: bc.py env=Lift policy=baseline "seeds=[0,1,2]" eval.episodes=20 out_root=outputs/competence eval.progress=false
-    done: outputs/competence/Lift_Panda/baseline/seed2/run.json
   - name: ppo_base_seed2
     run: >-
       ppo_finetune.py env=Lift action_frame=base seed=2 init=outputs/competence/Lift_Panda/baseline/seed2/train/policy.pt
