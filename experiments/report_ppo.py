@@ -314,13 +314,13 @@ def gains_table(runs: dict[str, list[dict]]) -> str:
     return "\n".join(ablations._table(header, rows))
 
 
-def _select_split(entry: dict, seen: bool, policy: str = "select_after", against: str = "select_bc"):
-    """``(a, b)``: ``policy``'s and ``against``'s outcomes on the same selection-set episodes, on the
-    views PPO trained on (``seen``) or on the training views of BC it skipped (not ``seen``)."""
-    views = [v["azimuth_deg"] for v in entry[policy]["per_view"] if v["seen"] == seen]
+def _select_split(after: dict, against: dict, seen: bool):
+    """``(a, b)``: the outcomes of two selection-set evaluations on their shared episodes, on the views PPO
+    trained on (``seen``) or on the training views of BC it skipped (not ``seen``), as labelled in ``after``."""
+    views = [v["azimuth_deg"] for v in after["per_view"] if v["seen"] == seen]
     if not views:
         return [], []
-    _, a, b = matched_episodes(entry[policy]["episodes"], entry[against]["episodes"], views)
+    _, a, b = matched_episodes(after["episodes"], against["episodes"], views)
     return a, b
 
 
@@ -346,7 +346,7 @@ def recipe_table(runs: dict[str, list[dict]]) -> str:
             if not (e["select_bc"] and e["select_after"]):
                 continue
             done[e["seed"]][name] = e
-            cells = [_paired_cell(*_select_split(e, seen)) for seen in (False, True)]
+            cells = [_paired_cell(*_select_split(e["select_after"], e["select_bc"], seen)) for seen in (False, True)]
             minutes = _minutes_cell([e["seconds"] / 60] if e["seconds"] else [])
             rows.append([name, e["seed"], f"{e['timesteps']:,}" if e["timesteps"] else "n/a", *cells, minutes])
     if not rows:
@@ -357,7 +357,7 @@ def recipe_table(runs: dict[str, list[dict]]) -> str:
         names = sorted(named)
         for i, a in enumerate(names):
             for b in names[i + 1 :]:
-                x, y = _select_split({**named[a], "select_bc": named[b]["select_after"]}, False)
+                x, y = _select_split(named[a]["select_after"], named[b]["select_after"], False)
                 if x:
                     pair = mcnemar(x, y)
                     pairs.append(
