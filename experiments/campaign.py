@@ -25,6 +25,14 @@ What the runner adds to the scripts' own resume:
 - **Records** one JSON line per job in ``outputs/campaign/<campaign>/jobs.jsonl``: command, commit,
   start, wall seconds, exit code; each job's output goes to ``.../logs/<job>.log``.
 - **Stops** at the first job that fails, with its exit code.
+- **Fits the session** (``--until HH:MM``): a development machine can be replaced between sessions
+  with nothing outside git left, so a training that is killed at a session's end on a machine that
+  does not come back restarts from step 0. With ``--until``, a job starts only if its ``minutes``
+  (its wall time with the cores to itself, as the file states it) end before the deadline, or if it
+  ``carries_over`` (its resumable state is archived: PPO's ``ppo.zip`` every checkpoint interval, so
+  a kill loses at most that interval, on any machine); a job with neither is not started. At the
+  deadline the running job is stopped (SIGTERM to its process group, SIGKILL 60 s later), what it
+  finished is archived, and the runner exits 0.
 
 Campaign file::
 
@@ -35,6 +43,8 @@ Campaign file::
         run: bc.py env=Lift policy=camvla "seeds=[0,1]" out_root=outputs/competence
         done: outputs/competence/Lift_Panda/camvla/seed1/run.json
         env: {OMP_NUM_THREADS: "1"}               # this job only (optional)
+        minutes: 150                              # wall time alone on the machine (optional; --until)
+        carries_over: false                       # true: resumable on a new machine (optional; --until)
 """
 
 from __future__ import annotations
@@ -46,6 +56,7 @@ import os
 import re
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import tarfile
@@ -58,9 +69,11 @@ import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 STATE = ROOT / "outputs" / "campaign"
-JOB_KEYS = {"name", "run", "done", "env"}
+JOB_KEYS = {"name", "run", "done", "env", "minutes", "carries_over"}
 FILE_KEYS = {"archive", "env", "jobs"}
 NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+#: seconds a job stopped at the deadline gets between SIGTERM and SIGKILL
+GRACE_S = 60.0
 
 
 @dataclass(frozen=True)
@@ -70,9 +83,15 @@ class Job:
     args: tuple[str, ...]
     done: str | None = None  # relative to the repository root
     env: dict[str, str] = field(default_factory=dict)
+    minutes: float | None = None  # expected wall time with the machine to itself
+    carries_over: bool = False  # its resumable state is archived: a kill loses little, on any machine
 
     def is_done(self, root: Path) -> bool:
         return self.done is not None and (root / self.done).is_file()
+
+    def fits(self, left_s: float) -> bool:
+        """May this job start with ``left_s`` seconds to the deadline?"""
+        return self.carries_over or (self.minutes is not None and self.minutes * 60.0 <= left_s)
 
 
 @dataclass(frozen=True)
@@ -121,8 +140,24 @@ def load_campaign(path: Path, scripts: Path = ROOT / "experiments") -> Campaign:
         if not (scripts / words[0]).is_file():
             raise ValueError(f"{where} ({name}): there is no {scripts / words[0]}")
         done = entry.get("done")
+        minutes = entry.get("minutes")
+        if minutes is not None and (
+            isinstance(minutes, bool) or not isinstance(minutes, (int, float)) or not minutes > 0
+        ):
+            raise ValueError(f"{where} ({name}): minutes must be a positive number, got {minutes!r}")
+        carries_over = entry.get("carries_over", False)
+        if not isinstance(carries_over, bool):
+            raise ValueError(f"{where} ({name}): carries_over must be true or false, got {carries_over!r}")
         jobs.append(
-            Job(name, words[0], tuple(words[1:]), str(done) if done else None, _env_map(entry.get("env"), where))
+            Job(
+                name,
+                words[0],
+                tuple(words[1:]),
+                str(done) if done else None,
+                _env_map(entry.get("env"), where),
+                float(minutes) if minutes is not None else None,
+                carries_over,
+            )
         )
     archive = spec.get("archive") or []
     if not isinstance(archive, list):
@@ -183,6 +218,51 @@ def status_lines(campaign: Campaign, root: Path = ROOT, state: Path = STATE) -> 
     return lines
 
 
+def _signal_group(pid: int, sig: int) -> None:
+    try:
+        os.killpg(pid, sig)
+    except ProcessLookupError:
+        pass
+
+
+def _stop(proc: subprocess.Popen) -> int:
+    """SIGTERM the job's process group (its eval and SubprocVecEnv workers too), SIGKILL what is left
+    after :data:`GRACE_S`; the job's exit code."""
+    _signal_group(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout=GRACE_S)
+    except subprocess.TimeoutExpired:
+        pass
+    _signal_group(proc.pid, signal.SIGKILL)
+    return proc.wait()
+
+
+def _run(cmd: list[str], cwd: Path, env: dict[str, str], out, timeout_s: float | None) -> tuple[int, bool]:
+    """Run ``cmd`` in its own process group, stopped past ``timeout_s`` or when the runner itself is
+    interrupted or terminated. Returns (exit code, whether the deadline stopped it)."""
+    proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        return proc.wait(timeout=None if timeout_s is None else max(timeout_s, 0.0)), False
+    except subprocess.TimeoutExpired:
+        return _stop(proc), True
+    except BaseException:  # Ctrl-C or SIGTERM of the runner: its own process group no longer reaches the job
+        _stop(proc)
+        raise
+
+
+def parse_until(text: str, now: dt.datetime | None = None) -> dt.datetime:
+    """``HH:MM`` (the next such time: today, or tomorrow if it has passed) or an ISO date-time."""
+    now = now or dt.datetime.now()
+    try:
+        if re.fullmatch(r"\d{1,2}:\d{2}", text):
+            t = dt.time.fromisoformat(text.zfill(5))
+            when = dt.datetime.combine(now.date(), t)
+            return when if when > now else when + dt.timedelta(days=1)
+        return dt.datetime.fromisoformat(text)
+    except ValueError:
+        raise ValueError(f"--until {text!r}: give HH:MM or an ISO date-time like 2026-12-18T07:15") from None
+
+
 def run_campaign(
     campaign: Campaign,
     tree: Path,
@@ -190,8 +270,13 @@ def run_campaign(
     root: Path = ROOT,
     state: Path = STATE,
     only: set[str] | None = None,
+    until: dt.datetime | None = None,
 ) -> int:
-    """Run the jobs that are not done, in order; 0 when all ran or were done, else the failing exit code."""
+    """Run the jobs that are not done, in order; 0 when all ran or were done, else the failing exit code.
+
+    With ``until``, a job starts only if it fits before then (:meth:`Job.fits`); the running job is
+    stopped at ``until``; both end the run with 0 (see the module docstring).
+    """
     if only:
         missing = only - {j.name for j in campaign.jobs}
         if missing:
@@ -204,6 +289,15 @@ def run_campaign(
         if job.is_done(root):
             print(f"[campaign] {job.name}: done ({job.done}), skipped", flush=True)
             continue
+        left_s = (until - dt.datetime.now()).total_seconds() if until else None
+        if left_s is not None and not job.fits(left_s):
+            need = f"needs ~{job.minutes:g} min" if job.minutes is not None else "states no minutes"
+            print(
+                f"[campaign] stopped before {job.name}: it {need} and does not carry over; "
+                f"{max(left_s, 0) / 60:.0f} min left before --until {until:%Y-%m-%d %H:%M}",
+                flush=True,
+            )
+            return 0
         env = {**os.environ, **campaign.env, **job.env}  # the scripts default MUJOCO_GL=egl themselves
         env["PYTHONPATH"] = os.pathsep.join([str(tree), *filter(None, [os.environ.get("PYTHONPATH")])])
         cmd = [sys.executable, str(tree / "experiments" / job.script), *job.args]
@@ -213,9 +307,11 @@ def run_campaign(
         with open(folder / "logs" / f"{job.name}.log", "a") as out:
             out.write(f"\n===== {start} commit {commit}: {shlex.join(cmd)}\n")
             out.flush()
-            code = subprocess.run(cmd, cwd=root, env=env, stdout=out, stderr=subprocess.STDOUT).returncode
+            code, stopped = _run(cmd, root, env, out, left_s)
         wall = time.monotonic() - t0
         record = {"job": job.name, "commit": commit, "start": start, "wall_s": round(wall, 1), "returncode": code}
+        if stopped:
+            record["stopped_at_deadline"] = True
         record["command"] = shlex.join([job.script, *job.args])
         with open(folder / "jobs.jsonl", "a") as f:
             f.write(json.dumps(record) + "\n")
@@ -231,6 +327,9 @@ def run_campaign(
                     f"[campaign] warning: archive.py save exited {saved.returncode}; the run is not archived",
                     flush=True,
                 )
+        if stopped:
+            print(f"[campaign] stopped {job.name} at --until {until:%Y-%m-%d %H:%M} (exit {code})", flush=True)
+            return 0
         if code != 0:
             print(f"[campaign] stopped: {job.name} failed (log: {folder / 'logs' / (job.name + '.log')})", flush=True)
             return code
@@ -247,7 +346,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", nargs="+", metavar="JOB", help="run only these jobs (in the file's order)")
     parser.add_argument("--commit", default="HEAD", help="the commit whose code the jobs run (default HEAD)")
     parser.add_argument("--live", action="store_true", help="run the working tree instead of a frozen commit")
+    parser.add_argument(
+        "--until",
+        metavar="HH:MM",
+        help="start only jobs that fit before then (their minutes) or carry over; stop the running job then",
+    )
     args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))  # so the running job is stopped too
+    until = parse_until(args.until) if args.until else None
     campaign = load_campaign(args.file)
     if args.status:
         print("\n".join(status_lines(campaign)))
@@ -256,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
         tree, commit = ROOT, "live"
     else:
         tree, commit = frozen_tree(args.commit)
-    return run_campaign(campaign, tree, commit, only=set(args.only) if args.only else None)
+    return run_campaign(campaign, tree, commit, only=set(args.only) if args.only else None, until=until)
 
 
 if __name__ == "__main__":

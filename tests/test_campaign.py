@@ -1,6 +1,7 @@
 """experiments/campaign.py: jobs run in order from a frozen tree, done jobs are skipped, a failure stops the queue."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -91,11 +92,103 @@ def test_a_job_that_exits_0_without_its_done_file_stops_the_queue(root: Path):
         ([{"name": "a", "run": "job.py", "env": ["X"]}], {}, "env must be a mapping"),
         ([], {}, "non-empty list under 'jobs'"),
         ([{"name": "a", "run": "job.py"}], {"archiv": []}, "unknown keys ['archiv']"),
+        ([{"name": "a", "run": "job.py", "minutes": 0}], {}, "minutes must be a positive number, got 0"),
+        ([{"name": "a", "run": "job.py", "minutes": "2h"}], {}, "minutes must be a positive number, got '2h'"),
+        ([{"name": "a", "run": "job.py", "carries_over": "yes"}], {}, "carries_over must be true or false"),
     ],
 )
 def test_a_bad_campaign_file_names_the_bad_value(root: Path, jobs, extra, message):
     with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
         campaign.load_campaign(_file(root, jobs, **extra), scripts=root / "experiments")
+
+
+# A job that sleeps until it is stopped; on SIGTERM it writes what a resumable job saves, and exits 143.
+SLEEPER = """import os, signal, sys, time
+def stop(*_):
+    open(sys.argv[1], "w").write("saved")
+    sys.exit(143)
+signal.signal(signal.SIGTERM, stop)
+open(sys.argv[1] + ".started", "w").write(str(os.getpid()))
+time.sleep(float(sys.argv[2]))
+"""
+
+
+def test_until_starts_only_jobs_that_fit_and_stops_the_running_one_at_the_deadline(root: Path):
+    (root / "experiments" / "sleeper.py").write_text(SLEEPER)
+    path = _file(
+        root,
+        [
+            {"name": "short", "run": "job.py out/short.json", "done": "out/short.json", "minutes": 0.05},
+            {"name": "ppo", "run": "sleeper.py out/ppo.txt 300", "done": "out/ppo.done", "carries_over": True},
+            {"name": "long", "run": "job.py out/long.json", "done": "out/long.json", "minutes": 120},
+        ],
+        archive=["outputs/g"],
+    )
+    (root / "outputs" / "g").mkdir(parents=True)
+    plan = campaign.load_campaign(path, scripts=root / "experiments")
+    state = root / "state"
+    t0 = campaign.time.monotonic()
+    until = campaign.dt.datetime.now() + campaign.dt.timedelta(seconds=8)
+    assert campaign.run_campaign(plan, tree=root, commit="x", root=root, state=state, until=until) == 0
+    # short fitted (3 of the 8 s left) and ran; ppo carries over, started, and was stopped at the
+    # deadline with SIGTERM (it saved); long was never started
+    assert (root / "out" / "short.json").is_file() and (root / "out" / "ppo.txt").read_text() == "saved"
+    assert not (root / "out" / "long.json").exists()
+    assert 6 < campaign.time.monotonic() - t0 < 30
+    records = [json.loads(line) for line in (state / "plan" / "jobs.jsonl").read_text().splitlines()]
+    assert [(r["job"], r["returncode"], r.get("stopped_at_deadline")) for r in records] == [
+        ("short", 0, None),
+        ("ppo", 143, True),
+    ]
+    assert (root / "archived.txt").read_text() == "save outputs/g\n" * 2  # the stopped job's work is archived
+
+    # a job that states no minutes does not start under --until; without --until everything runs
+    path = _file(root, [{"name": "unknown", "run": "job.py out/u.json", "done": "out/u.json"}])
+    plan = campaign.load_campaign(path, scripts=root / "experiments")
+    far = campaign.dt.datetime.now() + campaign.dt.timedelta(days=1)
+    assert campaign.run_campaign(plan, tree=root, commit="x", root=root, state=state, until=far) == 0
+    assert not (root / "out" / "u.json").exists()
+    assert campaign.run_campaign(plan, tree=root, commit="x", root=root, state=state) == 0
+    assert (root / "out" / "u.json").is_file()
+
+
+def test_the_job_stopped_at_the_deadline_takes_its_workers_with_it(root: Path):
+    # the job forks a worker into its process group, as eval workers and SubprocVecEnv do; SIGTERM
+    # is ignored by both, so only the SIGKILL of the whole group after the grace period ends them
+    (root / "experiments" / "forker.py").write_text(
+        "import os, signal, sys, time\n"
+        "signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
+        "if os.fork() == 0:\n"
+        "    open(sys.argv[1], 'w').write(str(os.getpid())); time.sleep(60); os._exit(0)\n"
+        "time.sleep(60)\n"
+    )
+    plan = campaign.load_campaign(
+        _file(root, [{"name": "f", "run": "forker.py worker.pid", "carries_over": True}]), scripts=root / "experiments"
+    )
+    campaign.GRACE_S, grace = 1.0, campaign.GRACE_S
+    try:
+        until = campaign.dt.datetime.now() + campaign.dt.timedelta(seconds=3)
+        assert campaign.run_campaign(plan, tree=root, commit="x", root=root, state=root / "state", until=until) == 0
+    finally:
+        campaign.GRACE_S = grace
+    pid = int((root / "worker.pid").read_text())
+    for _ in range(50):  # reaped by init shortly after the kill
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        campaign.time.sleep(0.1)
+    else:
+        pytest.fail(f"the job's worker {pid} outlived the deadline")
+
+
+def test_parse_until_takes_the_next_such_time_or_an_iso_date():
+    now = campaign.dt.datetime(2026, 12, 18, 6, 0)
+    assert campaign.parse_until("07:15", now) == campaign.dt.datetime(2026, 12, 18, 7, 15)
+    assert campaign.parse_until("5:30", now) == campaign.dt.datetime(2026, 12, 19, 5, 30)  # passed: tomorrow
+    assert campaign.parse_until("2026-12-20T01:00", now) == campaign.dt.datetime(2026, 12, 20, 1, 0)
+    with pytest.raises(ValueError, match="--until '7pm'"):
+        campaign.parse_until("7pm", now)
 
 
 def test_only_names_unknown_jobs(root: Path):

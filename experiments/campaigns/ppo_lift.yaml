@@ -4,41 +4,50 @@
 # a CamVLA BC seed ~2.2 h, a baseline seed ~1.7 h, a PPO seed ~2 h of training + evaluations.
 #   python experiments/campaign.py experiments/campaigns/ppo_lift.yaml [--status]
 # then: python experiments/report.py --bc outputs/competence --competence outputs/competence --out reports
+# minutes: a BC job's wall time with the 2 cores to itself; carries_over: PPO's ppo.zip is archived, so
+# a PPO job may start late in a session and resume on any machine (campaign.py --until HH:MM).
 archive: [outputs/competence, outputs/ppo, outputs/ppo_recipe]
 jobs:
   - name: bc_camvla_seed0
     run: bc.py env=Lift policy=camvla "seeds=[0]" eval.episodes=20 out_root=outputs/competence eval.progress=false
     done: outputs/competence/Lift_Panda/camvla/seed0/run.json
+    minutes: 135
   - name: ppo_camera_seed0
     run: >-
       ppo_finetune.py env=Lift action_frame=camera seed=0 init=outputs/competence/Lift_Panda/camvla/seed0/train/policy.pt
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed0/eval_after/results.json
+    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_camvla_seed1
     run: bc.py env=Lift policy=camvla "seeds=[0,1]" eval.episodes=20 out_root=outputs/competence eval.progress=false
     done: outputs/competence/Lift_Panda/camvla/seed1/run.json
+    minutes: 135
   - name: ppo_camera_seed1
     run: >-
       ppo_finetune.py env=Lift action_frame=camera seed=1 init=outputs/competence/Lift_Panda/camvla/seed1/train/policy.pt
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed1/eval_after/results.json
+    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_camvla_seed2
     run: bc.py env=Lift policy=camvla "seeds=[0,1,2]" eval.episodes=20 out_root=outputs/competence eval.progress=false
     done: outputs/competence/Lift_Panda/camvla/seed2/run.json
+    minutes: 135
   - name: ppo_camera_seed2
     run: >-
       ppo_finetune.py env=Lift action_frame=camera seed=2 init=outputs/competence/Lift_Panda/camvla/seed2/train/policy.pt
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed2/eval_after/results.json
+    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_baseline_seed0
     run: bc.py env=Lift policy=baseline "seeds=[0]" eval.episodes=20 out_root=outputs/competence eval.progress=false
     done: outputs/competence/Lift_Panda/baseline/seed0/run.json
+    minutes: 110
   # Recipe experiment (training views only): camera seed 2 fitted its 13 training views and lost at the
   # unseen ones between them. PPO on every other training view (train30), checked on all 13 (the six it
   # skipped are held out from PPO, not from BC), with and without the BC image features in the residual.
@@ -50,6 +59,7 @@ jobs:
       name=heldout30_camera_residual_hardviews resume=true out_root=outputs/ppo_recipe eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo_recipe/Lift_Panda/heldout30_camera_residual_hardviews/seed2/eval_select/after/results.json
+    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   - name: heldout30_camera_noimage_seed2
     run: >-
@@ -58,21 +68,25 @@ jobs:
       ppo.residual_image_features=false name=heldout30_camera_residual_noimage_hardviews resume=true
       out_root=outputs/ppo_recipe eval.workers=2 ppo.progress_bar=false eval.progress=false
     done: outputs/ppo_recipe/Lift_Panda/heldout30_camera_residual_noimage_hardviews/seed2/eval_select/after/results.json
+    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   # The baseline BC seeds do not depend on the residual's recipe: they run while the held-out results are
   # read, and the base-frame PPO runs below take the recipe that wins there.
   - name: bc_baseline_seed1
     run: bc.py env=Lift policy=baseline "seeds=[0,1]" eval.episodes=20 out_root=outputs/competence eval.progress=false
     done: outputs/competence/Lift_Panda/baseline/seed1/run.json
+    minutes: 110
   - name: bc_baseline_seed2
     run: bc.py env=Lift policy=baseline "seeds=[0,1,2]" eval.episodes=20 out_root=outputs/competence eval.progress=false
     done: outputs/competence/Lift_Panda/baseline/seed2/run.json
+    minutes: 110
   - name: ppo_base_seed0
     run: >-
       ppo_finetune.py env=Lift action_frame=base seed=0 init=outputs/competence/Lift_Panda/baseline/seed0/train/policy.pt
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed0/eval_after/results.json
+    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   - name: ppo_base_seed1
     run: >-
@@ -80,6 +94,7 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed1/eval_after/results.json
+    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   - name: ppo_base_seed2
     run: >-
@@ -87,6 +102,7 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed2/eval_after/results.json
+    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   - name: ppo_scratch_base_seed0
     run: >-
@@ -94,4 +110,5 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_scratch_hardviews/seed0/eval_after/results.json
+    carries_over: true
     env: {OMP_NUM_THREADS: "1"}

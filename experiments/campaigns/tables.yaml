@@ -4,241 +4,304 @@
 # canonical view), then the single-task image policies seed by seed, then density, feature source and
 # pose on Lift. The pages: python experiments/report.py --bc outputs/competence --out reports
 #   python experiments/campaign.py experiments/campaigns/tables.yaml [--status]
+# minutes: a job's wall time with the 2 cores to itself (fp32), estimated from the Lift runs; with
+# --until HH:MM a session starts only the jobs that end before it (a BC training killed at a session's
+# end restarts from step 0 when the machine does not come back). The multi-task jobs (~300 min) fit no
+# 3-hour session until BC trainings carry over between machines.
 archive: [outputs/competence]
 jobs:
   - name: state_Lift
     run: >-
       bc.py env=Lift policy=state train.steps=5000 "eval.views=[0]" eval.episodes=100 "seeds=[0,1,2]" eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/state-custom_views/seed2/run.json
+    minutes: 45
   - name: state_Stack
     run: >-
       bc.py env=Stack policy=state train.steps=5000 "eval.views=[0]" eval.episodes=100 "seeds=[0,1,2]" eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/state-custom_views/seed2/run.json
+    minutes: 45
   - name: state_PickPlaceCan
     run: >-
       bc.py env=PickPlaceCan policy=state train.steps=5000 "eval.views=[0]" eval.episodes=100 "seeds=[0,1,2]" eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/state-custom_views/seed2/run.json
+    minutes: 45
   - name: state_Door
     run: >-
       bc.py env=Door policy=state train.steps=5000 "eval.views=[0]" eval.episodes=100 "seeds=[0,1,2]" eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/state-custom_views/seed2/run.json
+    minutes: 45
   - name: state_NutAssemblySquare
     run: >-
       bc.py env=NutAssemblySquare policy=state train.steps=5000 "eval.views=[0]" eval.episodes=100 "seeds=[0,1,2]" eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/state-custom_views/seed2/run.json
+    minutes: 45
   - name: camvla_Stack_seed0
     run: >-
       bc.py env=Stack policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla/seed0/run.json
+    minutes: 150
   - name: baseline_Stack_seed0
     run: >-
       bc.py env=Stack policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline/seed0/run.json
+    minutes: 130
   - name: camvla_PickPlaceCan_seed0
     run: >-
       bc.py env=PickPlaceCan policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/camvla/seed0/run.json
+    minutes: 150
   - name: baseline_PickPlaceCan_seed0
     run: >-
       bc.py env=PickPlaceCan policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/baseline/seed0/run.json
+    minutes: 130
   - name: camvla_Door_seed0
     run: >-
       bc.py env=Door policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/camvla/seed0/run.json
+    minutes: 150
   - name: baseline_Door_seed0
     run: >-
       bc.py env=Door policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed0/run.json
+    minutes: 130
   - name: camvla_NutAssemblySquare_seed0
     run: >-
       bc.py env=NutAssemblySquare policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/camvla/seed0/run.json
+    minutes: 150
   - name: baseline_NutAssemblySquare_seed0
     run: >-
       bc.py env=NutAssemblySquare policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/baseline/seed0/run.json
+    minutes: 130
   - name: camvla_Stack_seed1
     run: >-
       bc.py env=Stack policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla/seed1/run.json
+    minutes: 150
   - name: baseline_Stack_seed1
     run: >-
       bc.py env=Stack policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline/seed1/run.json
+    minutes: 130
   - name: camvla_PickPlaceCan_seed1
     run: >-
       bc.py env=PickPlaceCan policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/camvla/seed1/run.json
+    minutes: 150
   - name: baseline_PickPlaceCan_seed1
     run: >-
       bc.py env=PickPlaceCan policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/baseline/seed1/run.json
+    minutes: 130
   - name: camvla_Door_seed1
     run: >-
       bc.py env=Door policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/camvla/seed1/run.json
+    minutes: 150
   - name: baseline_Door_seed1
     run: >-
       bc.py env=Door policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed1/run.json
+    minutes: 130
   - name: camvla_NutAssemblySquare_seed1
     run: >-
       bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/camvla/seed1/run.json
+    minutes: 150
   - name: baseline_NutAssemblySquare_seed1
     run: >-
       bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/baseline/seed1/run.json
+    minutes: 130
   - name: camvla_Stack_seed2
     run: >-
       bc.py env=Stack policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla/seed2/run.json
+    minutes: 150
   - name: baseline_Stack_seed2
     run: >-
       bc.py env=Stack policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline/seed2/run.json
+    minutes: 130
   - name: camvla_PickPlaceCan_seed2
     run: >-
       bc.py env=PickPlaceCan policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/camvla/seed2/run.json
+    minutes: 150
   - name: baseline_PickPlaceCan_seed2
     run: >-
       bc.py env=PickPlaceCan policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/baseline/seed2/run.json
+    minutes: 130
   - name: camvla_Door_seed2
     run: >-
       bc.py env=Door policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/camvla/seed2/run.json
+    minutes: 150
   - name: baseline_Door_seed2
     run: >-
       bc.py env=Door policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed2/run.json
+    minutes: 130
   - name: camvla_NutAssemblySquare_seed2
     run: >-
       bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/camvla/seed2/run.json
+    minutes: 150
   - name: baseline_NutAssemblySquare_seed2
     run: >-
       bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/baseline/seed2/run.json
+    minutes: 130
   - name: density_camvla_train30_seed0
     run: >-
       bc.py env=Lift policy=camvla data.train_views=train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-train30/seed0/run.json
+    minutes: 120
   - name: density_baseline_train30_seed0
     run: >-
       bc.py env=Lift policy=baseline data.train_views=train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/baseline-train30/seed0/run.json
+    minutes: 100
   - name: density_camvla_dagger_train30_seed0
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Lift_Panda/camvla-train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train30/seed0/run.json
+    minutes: 30
   - name: density_camvla_train45_seed0
     run: >-
       bc.py env=Lift policy=camvla data.train_views=train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-train45/seed0/run.json
+    minutes: 120
   - name: density_baseline_train45_seed0
     run: >-
       bc.py env=Lift policy=baseline data.train_views=train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/baseline-train45/seed0/run.json
+    minutes: 100
   - name: density_camvla_dagger_train45_seed0
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed0/run.json
+    minutes: 30
   - name: density_camvla_train30_seed1
     run: >-
       bc.py env=Lift policy=camvla data.train_views=train30 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-train30/seed1/run.json
+    minutes: 120
   - name: density_baseline_train30_seed1
     run: >-
       bc.py env=Lift policy=baseline data.train_views=train30 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/baseline-train30/seed1/run.json
+    minutes: 100
   - name: density_camvla_dagger_train30_seed1
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Lift_Panda/camvla-train30 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train30/seed1/run.json
+    minutes: 30
   - name: density_camvla_train45_seed1
     run: >-
       bc.py env=Lift policy=camvla data.train_views=train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-train45/seed1/run.json
+    minutes: 120
   - name: density_baseline_train45_seed1
     run: >-
       bc.py env=Lift policy=baseline data.train_views=train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/baseline-train45/seed1/run.json
+    minutes: 100
   - name: density_camvla_dagger_train45_seed1
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed1/run.json
+    minutes: 30
   - name: density_camvla_train30_seed2
     run: >-
       bc.py env=Lift policy=camvla data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-train30/seed2/run.json
+    minutes: 120
   - name: density_baseline_train30_seed2
     run: >-
       bc.py env=Lift policy=baseline data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/baseline-train30/seed2/run.json
+    minutes: 100
   - name: density_camvla_dagger_train30_seed2
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Lift_Panda/camvla-train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train30/seed2/run.json
+    minutes: 30
   - name: density_camvla_train45_seed2
     run: >-
       bc.py env=Lift policy=camvla data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-train45/seed2/run.json
+    minutes: 120
   - name: density_baseline_train45_seed2
     run: >-
       bc.py env=Lift policy=baseline data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/baseline-train45/seed2/run.json
+    minutes: 100
   - name: density_camvla_dagger_train45_seed2
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed2/run.json
+    minutes: 30
   - name: camvla_fused_seed0
     run: >-
       bc.py env=Lift policy=camvla policy.geo_features=fused "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-fused/seed0/run.json
+    minutes: 135
   - name: camvla_detach_seed0
     run: >-
       bc.py env=Lift policy=camvla policy.geo_detach=true "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-detach/seed0/run.json
+    minutes: 135
   - name: camvla_fused_detach_seed0
     run: >-
       bc.py env=Lift policy=camvla policy.geo_features=fused policy.geo_detach=true "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-fused-detach/seed0/run.json
+    minutes: 135
   - name: camvla_rotonly_seed0
     run: >-
       bc.py env=Lift policy=camvla policy.geo_rotation_only=true "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-rotonly/seed0/run.json
+    minutes: 135
   - name: camvla_fused_seed1
     run: >-
       bc.py env=Lift policy=camvla policy.geo_features=fused "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-fused/seed1/run.json
+    minutes: 135
   - name: camvla_detach_seed1
     run: >-
       bc.py env=Lift policy=camvla policy.geo_detach=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-detach/seed1/run.json
+    minutes: 135
   - name: camvla_fused_detach_seed1
     run: >-
       bc.py env=Lift policy=camvla policy.geo_features=fused policy.geo_detach=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-fused-detach/seed1/run.json
+    minutes: 135
   - name: camvla_rotonly_seed1
     run: >-
       bc.py env=Lift policy=camvla policy.geo_rotation_only=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-rotonly/seed1/run.json
+    minutes: 135
   - name: multitask_camvla_seed0
     run: >-
       bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/camvla/seed0/run.json
+    minutes: 300
   - name: multitask_baseline_seed0
     run: >-
       bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/baseline/seed0/run.json
+    minutes: 300
   - name: multitask_camvla_seed1
     run: >-
       bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/camvla/seed1/run.json
+    minutes: 300
   - name: multitask_baseline_seed1
     run: >-
       bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/baseline/seed1/run.json
+    minutes: 300
