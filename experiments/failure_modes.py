@@ -17,7 +17,15 @@ PickPlaceCan splits a lifted can that failed by where it ended:
 - ``held``: still in the hand (within 4.2 cm), elsewhere: carried, but never set down;
 - ``dropped``: out of the hand, outside its quadrant.
 
-The grasped object is Lift's cube, Stack's red cube (``cubeA``) or PickPlaceCan's can.
+NutAssemblySquare splits a lifted nut that failed the same way, with ``at_peg`` in place of
+``not_released``: within robosuite's 3 cm of the square peg in x and y, but not down on it (jammed
+on the peg's top, or still held there). For the nut the reach is measured to its handle (where the
+expert grasps), and each episode also records the nut's final distance to the peg in the plane
+(``peg_xy_cm``) and its heading error to the nearest of the peg's four symmetric headings
+(``yaw_err_deg``, 0-45): the square hole slides on only within a few degrees.
+
+The grasped object is Lift's cube, Stack's red cube (``cubeA``), PickPlaceCan's can or
+NutAssemblySquare's square nut.
 
 For every episode it also measures the **first grasp**: the gripper-to-cube offset (cm) at the
 first step the gripper command turns to closing, split into the component along the camera's ray
@@ -36,7 +44,7 @@ Usage:
 
 The replay is pixel-exact (same seeds, deterministic policy), so each replayed episode must end as
 recorded; a mismatch is reported (and counted) rather than hidden. Lift, Stack and PickPlaceCan:
-other tasks raise.
+NutAssemblySquare; other tasks raise.
 Writes ``<out>/failure_modes.json`` (per episode) and ``<out>/failure_modes.md`` (per class and view).
 """
 
@@ -64,8 +72,8 @@ log = logging.getLogger("failure_modes")
 #: thresholds of the classes (metres)
 REACH_M, LIFT_M = 0.03, 0.01
 HELD_M = 0.0424  # robosuite PickPlace: the hand is "at" the object while 1 - tanh(10 d) >= 0.6
-CLASSES = ("success", "never_reached", "missed", "slipped", "not_released", "held", "dropped")
-PLACEMENT_CLASSES = CLASSES[4:]  # PickPlaceCan's split of a lifted object's failure
+CLASSES = ("success", "never_reached", "missed", "slipped", "not_released", "at_peg", "held", "dropped")
+PLACEMENT_CLASSES = CLASSES[4:]  # PickPlaceCan's and NutAssemblySquare's split of a lifted object's failure
 
 
 def columns(rows) -> tuple[str, ...]:
@@ -80,7 +88,25 @@ GRASPED = {
     "Lift": (lambda rs: rs.cube_body_id, None),
     "Stack": (lambda rs: rs.cubeA_body_id, None),
     "PickPlaceCan": (lambda rs: rs.obj_body_id["Can"], lambda rs, pos: not rs.not_in_bin(pos, rs.object_id)),
+    "NutAssemblySquare": (
+        lambda rs: rs.obj_body_id[rs.nuts[rs.nut_id].name],
+        lambda rs, pos: bool(np.all(np.abs(pos[:2] - rs.sim.data.body_xpos[rs.peg1_body_id][:2]) < 0.03)),
+    ),
 }
+#: the class of a lifted object that failed in its goal region, per task (PickPlaceCan by default)
+AT_GOAL = {"NutAssemblySquare": "at_peg"}
+#: where the gripper has to get to (a site name per task; the grasped body's origin otherwise)
+REACH_SITE = {"NutAssemblySquare": lambda rs: rs.nuts[rs.nut_id].important_sites["handle"]}
+
+
+def peg_errors(rs, nut_body: int) -> dict[str, float]:
+    """The square nut against its peg: distance in the plane (cm) and heading error (deg, 0-45)."""
+    nut, peg = rs.sim.data.body_xpos[nut_body], rs.sim.data.body_xpos[rs.peg1_body_id]
+    R_nut = np.array(rs.sim.data.body_xmat[nut_body]).reshape(3, 3)
+    R_peg = np.array(rs.sim.data.body_xmat[rs.peg1_body_id]).reshape(3, 3)
+    yaw = math.degrees(math.atan2(R_nut[1, 0], R_nut[0, 0]) - math.atan2(R_peg[1, 0], R_peg[0, 0]))
+    err = abs((yaw + 45.0) % 90.0 - 45.0)  # the square's four headings are equivalent
+    return {"peg_xy_cm": float(100 * np.linalg.norm(nut[:2] - peg[:2])), "yaw_err_deg": float(err)}
 
 
 def _check_task(task: str, where: str) -> None:
@@ -97,8 +123,11 @@ class GraspProbe:
         task = next((c.__name__ for c in type(rs).__mro__ if c.__name__ in GRASPED), type(rs).__name__)
         _check_task(task, "this env")
         body_id, self._placed = GRASPED[task]
+        self.task = task
         self.rs, self.body = rs, body_id(rs)
         self.site = rs.robots[0].eef_site_id["right"]
+        reach = REACH_SITE.get(task)
+        self.reach_site = None if reach is None else rs.sim.model.site_name2id(reach(rs))
         self.z0 = None
         self.min_dist = np.inf
         self.max_rise = -np.inf
@@ -117,7 +146,8 @@ class GraspProbe:
         if self.z0 is None:
             self.z0 = cube[2]
         self.final_pos, self.final_dist = cube, float(np.linalg.norm(eef - cube))
-        self.min_dist = min(self.min_dist, self.final_dist)
+        target = cube if self.reach_site is None else np.array(self.rs.sim.data.site_xpos[self.reach_site])
+        self.min_dist = min(self.min_dist, float(np.linalg.norm(eef - target)))
         self.max_rise = max(self.max_rise, float(cube[2] - self.z0))
         R_eef = np.array(self.rs.sim.data.site_xmat[self.site], dtype=np.float64).reshape(3, 3)
         if self.R_grasp is not None:
@@ -148,8 +178,12 @@ class GraspProbe:
         if self._placed is None:
             return "slipped"
         if self._placed(self.rs, self.final_pos):
-            return "not_released"
+            return AT_GOAL.get(self.task, "not_released")
         return "held" if self.final_dist < HELD_M else "dropped"
+
+    def final_measures(self) -> dict[str, float]:
+        """Task-specific measures of the episode's end (NutAssemblySquare: the nut against its peg)."""
+        return peg_errors(self.rs, self.body) if self.task == "NutAssemblySquare" else {}
 
 
 def load_policy(args):
@@ -220,6 +254,7 @@ def replay(args) -> list[dict]:
                 "final_dist_cm": None if probe.final_dist is None else 100 * probe.final_dist,
                 "hand_turn_deg": probe.hand_turn if probe.R_grasp is not None else None,
                 "grasp": probe.grasp,
+                **probe.final_measures(),
             }
         )
         bar.update(1)
@@ -235,13 +270,15 @@ def _mean(values) -> str:
 def summary_markdown(rows: list[dict], source: str) -> str:
     mismatched = sum(r["success"] != r["recorded_success"] for r in rows)
     counts = collections.Counter(r["class"] for r in rows)
+    nut = any("yaw_err_deg" in r for r in rows)  # NutAssemblySquare: the nut against its peg at the end
     lines = [
         f"# Failure modes: {source}",
         "",
         f"{len(rows)} replayed episodes; {mismatched} ended differently from the recorded evaluation.",
         "",
-        "| class | episodes | first-grasp offset cm | depth cm (along the camera ray) | lateral cm | hand turn deg |",
-        "|---|---|---|---|---|---|",
+        "| class | episodes | first-grasp offset cm | depth cm (along the camera ray) | lateral cm | hand turn deg |"
+        + (" nut to peg cm | nut heading error deg |" if nut else ""),
+        "|---|---|---|---|---|---|" + ("---|---|" if nut else ""),
     ]
     shown = columns(rows)
     for c in shown:
@@ -249,11 +286,14 @@ def summary_markdown(rows: list[dict], source: str) -> str:
         if not sel:
             continue
         grasps = [r["grasp"] for r in sel if r["grasp"]]
-        lines.append(
+        line = (
             f"| {c} | {counts[c]} | {_mean(g['dist_cm'] for g in grasps)} | "
             f"{_mean(g['depth_cm'] for g in grasps)} | {_mean(g['lateral_cm'] for g in grasps)} | "
             f"{_mean(r.get('hand_turn_deg') for r in sel)} |"
         )
+        if nut:
+            line += f" {_mean(r.get('peg_xy_cm') for r in sel)} | {_mean(r.get('yaw_err_deg') for r in sel)} |"
+        lines.append(line)
     lines += ["", "Per view (azimuth deg): episodes by class, mean first-grasp depth offset cm", ""]
     lines += ["| azimuth | " + " | ".join(shown) + " | depth cm |", "|---" * (len(shown) + 2) + "|"]
     for az in sorted({r["azimuth_deg"] for r in rows}):

@@ -76,3 +76,31 @@ def test_hand_turn_is_measured_from_the_first_grasp():
         probe(env, turn, obs, info)
     assert 5.0 < probe.hand_turn < 60.0  # up to 5 x 0.2 rad (57 deg), the controller lagging behind
     env.close()
+
+
+def test_nut_over_its_peg_but_not_down_is_at_peg_and_its_heading_error_folds_at_90_deg():
+    env = EnvSpec("NutAssemblySquare").make(camera=None)
+    env.reset(seed=0)
+    probe = failure_modes.GraspProbe(env)
+    rs = probe.rs
+    nut = rs.nuts[rs.nut_id]
+    assert probe.body == rs.obj_body_id[nut.name]
+    assert probe.reach_site == rs.sim.model.site_name2id(nut.important_sites["handle"])
+    probe.min_dist, probe.max_rise = 0.01, 0.15  # reached and lifted the nut
+    peg = np.array(rs.sim.data.body_xpos[rs.peg1_body_id])
+    probe.final_pos, probe.final_dist = peg + np.array([0.02, -0.02, 0.10]), 0.02  # on the peg's top, held
+    assert probe.classify(success=False) == "at_peg"
+    probe.final_pos = peg + np.array([0.04, 0.0, 0.10])  # 4 cm off in x: beside the peg
+    assert probe.classify(success=False) == "held"
+
+    # the nut moved by hand: 7 cm beside the peg, turned 100 deg from the peg's heading (= 10 deg)
+    joint = rs.sim.model.get_joint_qpos_addr(nut.joints[0])[0]
+    peg_yaw = np.arctan2(*np.array(rs.sim.data.body_xmat[rs.peg1_body_id]).reshape(3, 3)[[1, 0], 0])
+    yaw = peg_yaw + np.radians(100.0)
+    rs.sim.data.qpos[joint : joint + 3] = peg + np.array([0.07, 0.0, 0.2])
+    rs.sim.data.qpos[joint + 3 : joint + 7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]  # wxyz about z
+    rs.sim.forward()
+    measures = failure_modes.peg_errors(rs, probe.body)
+    assert measures["peg_xy_cm"] == pytest.approx(7.0, abs=1e-6)
+    assert measures["yaw_err_deg"] == pytest.approx(10.0, abs=1e-6)
+    env.close()
