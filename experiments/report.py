@@ -238,6 +238,8 @@ def write_report(
     page += [""]
     for group, results in bc_groups.items():
         main_runs = [r for r in results if "-" not in r["_run"]]  # the ablation pages show the others
+        if not main_runs:  # e.g. a task with only its state bound so far (Table 1 shows it)
+            continue
         r0 = main_runs[0]
         eps = r0["per_view"][0]["episodes"] if r0["per_view"] else 0
         page += [

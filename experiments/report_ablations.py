@@ -335,7 +335,8 @@ def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
             "n/a" if x is None else ("met" if x >= target else f"**not met** ({100 * x:.0f}%)")
             for x, target in ((state_ok, STATE_TARGET), (camvla_ok, CAMVLA_TARGET))
         ]
-        rows.append([task, max(len(_seeds_of(runs.get(v))) for v in series), *cells, " / ".join(verdict)])
+        seeds = max(len(_seeds_of(r)) for r in [state, *(runs.get(v) for v in series)])
+        rows.append([task, seeds, *cells, " / ".join(verdict)])
     means = [format_rate(np.mean(m)) if m else "n/a" for m in ([x for x in series[v] if x is not None] for v in series)]
     # the mean over tasks of the unseen columns (the table's point): baseline, CamVLA, multi-task both
     rows.append(["**mean (tasks run)**", "", "", "", means[0], "", means[1], means[2], means[3], ""])

@@ -120,7 +120,7 @@ def test_report_from_fake_runs(tmp_path):
         bc / "Lift_Panda" / "camvla" / "eval" / "results.json", fake_results("camvla", lambda a: 0.75, with_head=True)
     )
     fake_ppo_runs(ppo)
-    index = report.write_report(bc, ppo, tmp_path / "reports")
+    index = report.write_report(bc, ppo, tmp_path / "reports", ppo_recipe_root=tmp_path / "ppo_recipe")
     page = index.read_text()
     # the BC table, baseline first, with the numbers of the fake runs
     # (4 episodes per view: 20/20 seen, 16/32 unseen; intervals clustered by placement: the unseen
@@ -169,6 +169,10 @@ def test_ablation_pages_from_fake_runs(tmp_path):
             fake_results(name, lambda a, s=success: s, name != "baseline"),
         )
     write(lift / "state-custom_views" / "eval" / "results.json", fake_results("state", lambda a: 1.0, False))
+    # a task with only its state bound so far (3 seeds): Table 1 lists it, the index has no table for it
+    for seed in range(3):
+        res = fake_results("state", lambda a: 0.75, False)
+        write(bc / "Door_Panda" / "state-custom_views" / f"seed{seed}" / "eval" / "results.json", res)
     multi = bc / "Lift+Stack_Panda" / "camvla"  # one multi-task policy, evaluated per task
     for task, success in (("Lift", 0.5), ("Stack", 0.25)):
         write(multi / "seed0" / "eval" / task / "results.json", fake_results("camvla", lambda a, s=success: s, True))
@@ -183,7 +187,7 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     write(ab / "off_orbit" / "Lift_Panda" / "camvla-train15_el25" / "eval" / "results.json", off)
 
     out = tmp_path / "reports"
-    index = report.write_report(bc, tmp_path / "ppo", out, ab).read_text()
+    index = report.write_report(bc, tmp_path / "ppo", out, ab, ppo_recipe_root=tmp_path / "ppo_recipe").read_text()
     pages = {p.name: p.read_text() for p in out.glob("*.md") if p.name != "README.md"}
     assert "(not run yet)" not in index
     assert set(pages) == {
@@ -223,6 +227,7 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     lift_row = "| Lift | 1 | 100.0% [83.9, 100.0] (20/20) | 50.0% [29.9, 70.1] (10/20) | 50.0% [33.6, 66.4] (16/32) |"
     assert lift_row in tasks
     assert "| 75.0% [57.9, 86.7] (24/32) | n/a | 50.0% [33.6, 66.4] (16/32) | met / met |" in tasks
+    assert "| Door | 3 | 75.0% +- 0.0 [75.0, 75.0] | n/a |" in tasks and "Door_Panda" not in index
     assert "| Stack | 1 | n/a |" in tasks and "| n/a / **not met** (50%) |" in tasks  # CamVLA 50% < 70%
     assert "| **mean (tasks run)** |  |  |  | 37.5% |  | 62.5% | n/a | 37.5% |  |" in tasks
     assert "| Lift: camvla-multitask | Lift: camvla | unseen | 32 | 0 | 8 |" in tasks
