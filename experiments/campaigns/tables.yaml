@@ -30,11 +30,6 @@ jobs:
       bc.py env=Door policy=state train.steps=5000 "eval.views=[0]" eval.episodes=100 "seeds=[0,1,2]" eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/state-custom_views/seed2/run.json
     minutes: 45
-  - name: state_NutAssemblySquare
-    run: >-
-      bc.py env=NutAssemblySquare policy=state train.steps=5000 "eval.views=[0]" eval.episodes=100 "seeds=[0,1,2]" eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/state-custom_views/seed2/run.json
-    minutes: 45
   - name: camvla_Stack_seed0
     run: >-
       bc.py env=Stack policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
@@ -64,16 +59,6 @@ jobs:
     run: >-
       bc.py env=Door policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed0/run.json
-    minutes: 130
-  - name: camvla_NutAssemblySquare_seed0
-    run: >-
-      bc.py env=NutAssemblySquare policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/camvla/seed0/run.json
-    minutes: 150
-  - name: baseline_NutAssemblySquare_seed0
-    run: >-
-      bc.py env=NutAssemblySquare policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/baseline/seed0/run.json
     minutes: 130
   - name: camvla_Stack_seed1
     run: >-
@@ -105,16 +90,6 @@ jobs:
       bc.py env=Door policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed1/run.json
     minutes: 130
-  - name: camvla_NutAssemblySquare_seed1
-    run: >-
-      bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/camvla/seed1/run.json
-    minutes: 150
-  - name: baseline_NutAssemblySquare_seed1
-    run: >-
-      bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/baseline/seed1/run.json
-    minutes: 130
   - name: camvla_Stack_seed2
     run: >-
       bc.py env=Stack policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
@@ -144,6 +119,33 @@ jobs:
     run: >-
       bc.py env=Door policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed2/run.json
+    minutes: 130
+  # NutAssemblySquare's image policies after the other tasks' seeds: its state bound failed its gate
+  # (5.1% on the selection rollouts at 5k steps); its recipe is being fixed first (docs/competence.md).
+  - name: state_NutAssemblySquare
+    run: >-
+      bc.py env=NutAssemblySquare policy=state train.steps=5000 "eval.views=[0]" eval.episodes=100 "seeds=[0,1,2]" eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/state-custom_views/seed2/run.json
+    minutes: 90
+  - name: camvla_NutAssemblySquare_seed0
+    run: >-
+      bc.py env=NutAssemblySquare policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/camvla/seed0/run.json
+    minutes: 150
+  - name: baseline_NutAssemblySquare_seed0
+    run: >-
+      bc.py env=NutAssemblySquare policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/baseline/seed0/run.json
+    minutes: 130
+  - name: camvla_NutAssemblySquare_seed1
+    run: >-
+      bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/camvla/seed1/run.json
+    minutes: 150
+  - name: baseline_NutAssemblySquare_seed1
+    run: >-
+      bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/baseline/seed1/run.json
     minutes: 130
   - name: camvla_NutAssemblySquare_seed2
     run: >-
