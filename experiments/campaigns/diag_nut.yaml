@@ -1,0 +1,25 @@
+# Why NutAssemblySquare's state bound fails its >= 90% gate (issue 13), one training each, read on the
+# 39 selection rollouts of the training views (placements select.seed=2000000.., never the test's).
+# Known so far (docs/competence.md): 0 / 2.6 / 5.1% at 2k / 4k / 5k steps on the stock recipe, 5.1%
+# with the rotation matrix as proprio; the failures close the gripper 4.4 cm from the nut's handle.
+#   python experiments/campaign.py experiments/campaigns/diag_nut.yaml --until HH:MM
+archive: [outputs/diag_nut]
+jobs:
+  - name: state_noise0.1
+    run: >-
+      bc.py env=NutAssemblySquare policy=state data.noise=0.1 name=state_noise0.1 train.steps=5000 train.select_every=5000
+      "eval.views=[0]" eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_noise0.1/run.json
+    minutes: 45
+  - name: state_n300
+    run: >-
+      bc.py env=NutAssemblySquare policy=state data.n_demos=300 name=state_n300 train.steps=5000 train.select_every=5000
+      "eval.views=[0]" eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_n300/run.json
+    minutes: 60
+  - name: state_steps20k
+    run: >-
+      bc.py env=NutAssemblySquare policy=state name=state_steps20k train.steps=20000 train.select_every=5000
+      "eval.views=[0]" eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_steps20k/run.json
+    minutes: 70
