@@ -1,7 +1,10 @@
 # Why NutAssemblySquare's state bound fails its >= 90% gate (issue 13), one training each, read on the
 # 39 selection rollouts of the training views (placements select.seed=2000000.., never the test's).
 # Known so far (docs/competence.md): 0 / 2.6 / 5.1% at 2k / 4k / 5k steps on the stock recipe, 5.1%
-# with the rotation matrix as proprio; the failures close the gripper 4.4 cm from the nut's handle.
+# with the rotation matrix as proprio, 7.7% with demo noise 0.1; the failures close the gripper 4.4 cm
+# from the nut's handle and turn the hand up to 180 deg: the expert's grasp heading is a discontinuous
+# choice (two headings across the handle x four peg headings x two ways to turn), which an MSE head
+# averages, so the flow-matching head comes first.
 #   python experiments/campaign.py experiments/campaigns/diag_nut.yaml --until HH:MM
 archive: [outputs/diag_nut]
 jobs:
@@ -11,6 +14,12 @@ jobs:
       "eval.views=[0]" eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
     done: outputs/diag_nut/NutAssemblySquare_Panda/state_noise0.1/run.json
     minutes: 45
+  - name: state_flow
+    run: >-
+      bc.py env=NutAssemblySquare policy=state policy.action_head=flow name=state_flow train.steps=5000 train.select_every=5000
+      "eval.views=[0]" eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_flow/run.json
+    minutes: 50
   - name: state_n300
     run: >-
       bc.py env=NutAssemblySquare policy=state data.n_demos=300 name=state_n300 train.steps=5000 train.select_every=5000
