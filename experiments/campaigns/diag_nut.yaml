@@ -4,7 +4,7 @@
 # with the rotation matrix as proprio, 7.7% with demo noise 0.1; the failures close the gripper 4.4 cm
 # from the nut's handle and turn the hand up to 180 deg: the expert's grasp heading is a discontinuous
 # choice (two headings across the handle x four peg headings x two ways to turn), which an MSE head
-# averages, so the flow-matching head comes first.
+# averages; yet the flow-matching head gives 2.6% (state_flow).
 #   python experiments/campaign.py experiments/campaigns/diag_nut.yaml --until HH:MM
 archive: [outputs/diag_nut]
 jobs:
