@@ -6,29 +6,30 @@
 # choice (two headings across the handle x four peg headings x two ways to turn), which an MSE head
 # averages; yet the flow-matching head gives 2.6% (state_flow).
 #   python experiments/campaign.py experiments/campaigns/diag_nut.yaml --until HH:MM
+# done = train/policy.pt: written after the selection rollouts, which are what these jobs measure
 archive: [outputs/diag_nut]
 jobs:
   - name: state_noise0.1
     run: >-
       bc.py env=NutAssemblySquare policy=state data.noise=0.1 name=state_noise0.1 train.steps=5000 train.select_every=5000
       "eval.views=[0]" eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
-    done: outputs/diag_nut/NutAssemblySquare_Panda/state_noise0.1/run.json
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_noise0.1/train/policy.pt
     minutes: 45
   - name: state_flow
     run: >-
       bc.py env=NutAssemblySquare policy=state policy.action_head=flow name=state_flow train.steps=5000 train.select_every=5000
       "eval.views=[0]" eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
-    done: outputs/diag_nut/NutAssemblySquare_Panda/state_flow/run.json
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_flow/train/policy.pt
     minutes: 50
   - name: state_n300
     run: >-
       bc.py env=NutAssemblySquare policy=state data.n_demos=300 name=state_n300 train.steps=5000 train.select_every=5000
       "eval.views=[0]" eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
-    done: outputs/diag_nut/NutAssemblySquare_Panda/state_n300/run.json
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_n300/train/policy.pt
     minutes: 60
   - name: state_steps20k
     run: >-
       bc.py env=NutAssemblySquare policy=state name=state_steps20k train.steps=20000 train.select_every=5000
       "eval.views=[0]" eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
-    done: outputs/diag_nut/NutAssemblySquare_Panda/state_steps20k/run.json
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_steps20k/train/policy.pt
     minutes: 70
