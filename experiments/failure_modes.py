@@ -43,7 +43,7 @@ Usage:
     # options: --episodes failed|all (default failed) --azimuths 65 70 ... --out DIR
 
 The replay is pixel-exact (same seeds, deterministic policy), so each replayed episode must end as
-recorded; a mismatch is reported (and counted) rather than hidden. Lift, Stack and PickPlaceCan:
+recorded; a mismatch is reported (and counted) rather than hidden. Lift, Stack, PickPlaceCan and
 NutAssemblySquare; other tasks raise.
 Writes ``<out>/failure_modes.json`` (per episode) and ``<out>/failure_modes.md`` (per class and view).
 """
@@ -57,6 +57,8 @@ import logging
 import math
 import os
 import sys
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -82,23 +84,6 @@ def columns(rows) -> tuple[str, ...]:
     return tuple(c for c in CLASSES if c not in PLACEMENT_CLASSES or c in found)
 
 
-#: Per task: the body id of the object the expert grasps, and (or None) whether an object position
-#: is where the task wants it (then a lifted object's failure is split by where it ended).
-GRASPED = {
-    "Lift": (lambda rs: rs.cube_body_id, None),
-    "Stack": (lambda rs: rs.cubeA_body_id, None),
-    "PickPlaceCan": (lambda rs: rs.obj_body_id["Can"], lambda rs, pos: not rs.not_in_bin(pos, rs.object_id)),
-    "NutAssemblySquare": (
-        lambda rs: rs.obj_body_id[rs.nuts[rs.nut_id].name],
-        lambda rs, pos: bool(np.all(np.abs(pos[:2] - rs.sim.data.body_xpos[rs.peg1_body_id][:2]) < 0.03)),
-    ),
-}
-#: the class of a lifted object that failed in its goal region, per task (PickPlaceCan by default)
-AT_GOAL = {"NutAssemblySquare": "at_peg"}
-#: where the gripper has to get to (a site name per task; the grasped body's origin otherwise)
-REACH_SITE = {"NutAssemblySquare": lambda rs: rs.nuts[rs.nut_id].important_sites["handle"]}
-
-
 def peg_errors(rs, nut_body: int) -> dict[str, float]:
     """The square nut against its peg: distance in the plane (cm) and heading error (deg, 0-45)."""
     nut, peg = rs.sim.data.body_xpos[nut_body], rs.sim.data.body_xpos[rs.peg1_body_id]
@@ -107,6 +92,31 @@ def peg_errors(rs, nut_body: int) -> dict[str, float]:
     yaw = math.degrees(math.atan2(R_nut[1, 0], R_nut[0, 0]) - math.atan2(R_peg[1, 0], R_peg[0, 0]))
     err = abs((yaw + 45.0) % 90.0 - 45.0)  # the square's four headings are equivalent
     return {"peg_xy_cm": float(100 * np.linalg.norm(nut[:2] - peg[:2])), "yaw_err_deg": float(err)}
+
+
+@dataclass(frozen=True)
+class Grasped:
+    """What the probe measures on one task: everything task-specific lives in its entry of GRASPED."""
+
+    body: Callable  # rs -> body id of the object the expert grasps
+    placed: Callable | None = None  # (rs, pos) -> whether a position is where the task wants the object
+    at_goal: str = "not_released"  # the class of a lifted object that failed where ``placed``
+    reach_site: Callable | None = None  # rs -> the site the gripper must reach (the body's origin if None)
+    final: Callable | None = None  # (rs, body id) -> measures of the episode's end
+
+
+GRASPED = {
+    "Lift": Grasped(lambda rs: rs.cube_body_id),
+    "Stack": Grasped(lambda rs: rs.cubeA_body_id),
+    "PickPlaceCan": Grasped(lambda rs: rs.obj_body_id["Can"], lambda rs, pos: not rs.not_in_bin(pos, rs.object_id)),
+    "NutAssemblySquare": Grasped(
+        lambda rs: rs.obj_body_id[rs.nuts[rs.nut_id].name],
+        lambda rs, pos: bool(np.all(np.abs(pos[:2] - rs.sim.data.body_xpos[rs.peg1_body_id][:2]) < 0.03)),
+        at_goal="at_peg",
+        reach_site=lambda rs: rs.nuts[rs.nut_id].important_sites["handle"],
+        final=peg_errors,
+    ),
+}
 
 
 def _check_task(task: str, where: str) -> None:
@@ -122,11 +132,10 @@ class GraspProbe:
         # robosuite's task class, under the subclass the env factory may have made of it
         task = next((c.__name__ for c in type(rs).__mro__ if c.__name__ in GRASPED), type(rs).__name__)
         _check_task(task, "this env")
-        body_id, self._placed = GRASPED[task]
-        self.task = task
-        self.rs, self.body = rs, body_id(rs)
+        self.spec = GRASPED[task]
+        self.rs, self.body = rs, self.spec.body(rs)
         self.site = rs.robots[0].eef_site_id["right"]
-        reach = REACH_SITE.get(task)
+        reach = self.spec.reach_site
         self.reach_site = None if reach is None else rs.sim.model.site_name2id(reach(rs))
         self.z0 = None
         self.min_dist = np.inf
@@ -175,15 +184,15 @@ class GraspProbe:
             return "never_reached"
         if self.max_rise < LIFT_M:
             return "missed"
-        if self._placed is None:
+        if self.spec.placed is None:
             return "slipped"
-        if self._placed(self.rs, self.final_pos):
-            return AT_GOAL.get(self.task, "not_released")
+        if self.spec.placed(self.rs, self.final_pos):
+            return self.spec.at_goal
         return "held" if self.final_dist < HELD_M else "dropped"
 
     def final_measures(self) -> dict[str, float]:
         """Task-specific measures of the episode's end (NutAssemblySquare: the nut against its peg)."""
-        return peg_errors(self.rs, self.body) if self.task == "NutAssemblySquare" else {}
+        return {} if self.spec.final is None else self.spec.final(self.rs, self.body)
 
 
 def load_policy(args):
