@@ -123,7 +123,7 @@ def figure(path: Path, panels: int, draw: Callable, title: str, width: float = 5
     draw(axes[0])
     for ax in axes[0]:
         ax.grid(alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
+        if ax.get_legend_handles_labels()[0] and ax.get_legend() is None:  # draw() may place its own
             ax.legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
@@ -132,12 +132,23 @@ def figure(path: Path, panels: int, draw: Callable, title: str, width: float = 5
     return path
 
 
-def _bars(ax, groups: list[str], series: dict[str, list], ylabel: str, scale: float = 100.0) -> None:
+def _bars(
+    ax, groups: list[str], series: dict[str, list], ylabel: str, scale: float = 100.0, intervals: dict | None = None
+) -> None:
+    """Grouped bars, one colour per series; ``intervals[label][i]`` = ``(low, high)`` (or None) draws
+    that bar's 95% interval as an error bar."""
     width = 0.8 / max(len(series), 1)
     x = np.arange(len(groups))
     for i, (label, values) in enumerate(series.items()):
-        heights = [np.nan if v is None else scale * v for v in values]
-        ax.bar(x + (i - (len(series) - 1) / 2) * width, heights, width, label=label, color=f"C{i}")
+        heights = np.array([np.nan if v is None else scale * v for v in values])
+        xs = x + (i - (len(series) - 1) / 2) * width
+        ax.bar(xs, heights, width, label=label, color=f"C{i}")
+        spans = (intervals or {}).get(label)
+        if spans:
+            lo = [np.nan if s is None else scale * s[0] for s in spans]
+            hi = [np.nan if s is None else scale * s[1] for s in spans]
+            yerr = np.array([heights - lo, hi - heights])
+            ax.errorbar(xs, heights, yerr=np.nan_to_num(yerr), fmt="none", ecolor="k", capsize=2, lw=0.8)
     ax.set_xticks(x, groups, fontsize=8)
     ax.set_ylabel(ylabel)
 
@@ -312,6 +323,8 @@ def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
     columns += [("camvla-multitask", "success_unseen")]
     rows, missing, tested = [], [], []
     series = {v: [] for v in ("baseline", "camvla", "baseline-multitask", "camvla-multitask")}
+    intervals = {v: [] for v in series}
+    state_bounds = []  # (rate, low, high) per task, or None
     for task in TASKS:
         runs = by_task.get(task, {})
         state = _state_bound(runs)
@@ -321,7 +334,9 @@ def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
             cells.append(competence.rate_cell(results, key) if results else "n/a")
         for v in series:
             results = _seeds_of(runs.get(v))
-            series[v].append(float(np.mean([r["summary"]["success_unseen"] for r in results])) if results else None)
+            span = competence.rate_interval(results, "success_unseen")
+            series[v].append(None if span is None else span[0])
+            intervals[v].append(None if span is None else span[1:])
             if not results:
                 missing.append(f"{task}/{v}")
             else:
@@ -335,17 +350,27 @@ def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
             "n/a" if x is None else ("met" if x >= target else f"**not met** ({100 * x:.0f}%)")
             for x, target in ((state_ok, STATE_TARGET), (camvla_ok, CAMVLA_TARGET))
         ]
-        seeds = max(len(_seeds_of(r)) for r in [state, *(runs.get(v) for v in series)])
+        state_bounds.append(competence.rate_interval(_seeds_of(state), "success_seen"))
+        seeds = " / ".join(str(len(_seeds_of(r))) for r in (state, runs.get("baseline"), runs.get("camvla")))
         rows.append([task, seeds, *cells, " / ".join(verdict)])
     means = [format_rate(np.mean(m)) if m else "n/a" for m in ([x for x in series[v] if x is not None] for v in series)]
     # the mean over tasks of the unseen columns (the table's point): baseline, CamVLA, multi-task both
     rows.append(["**mean (tasks run)**", "", "", "", means[0], "", means[1], means[2], means[3], ""])
 
     def draw(axes):
-        _bars(axes[0], list(TASKS), series, "success on unseen views (%)")
+        _bars(axes[0], list(TASKS), series, "success on unseen views (%)", intervals=intervals)
+        x = [i for i, b in enumerate(state_bounds) if b is not None]
+        if x:  # the privileged-state bound as a bar-wide mark over each task's group
+            y = [100 * state_bounds[i][0] for i in x]
+            label = "state bound (object state, no image)"
+            axes[0].hlines(y, np.array(x) - 0.4, np.array(x) + 0.4, colors="k", linestyles="--", label=label)
+        axes[0].set_xlim(-0.5, len(TASKS) - 0.5)
+        axes[0].set_ylim(0, 105)
+        axes[0].legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=5, frameon=False)
 
     plot = figure(out / "multitask.png", 1, draw, "single- and multi-task policies per task (unseen views)", width=8)
-    header = ["task", "seeds", "state bound", "baseline seen", "baseline unseen", "CamVLA seen", "CamVLA unseen"]
+    header = ["task", "seeds: state / baseline / CamVLA", "state bound", "baseline seen", "baseline unseen"]
+    header += ["CamVLA seen", "CamVLA unseen"]
     header += ["multi-task baseline unseen", "multi-task CamVLA unseen", "targets: state >= 90% / CamVLA seen >= 70%"]
     lines = [f"# {NOT_RUN['multitask.md'][0]}", ""]
     lines += [

@@ -18,7 +18,15 @@ import argparse
 import json
 from pathlib import Path
 
-from camvla_suite.stats import format_rate, format_seeds, mcnemar, paired_seeds, seed_summary, sign_flip_test
+from camvla_suite.stats import (
+    format_rate,
+    format_seeds,
+    mcnemar,
+    paired_seeds,
+    seed_summary,
+    sign_flip_test,
+    wilson_interval,
+)
 from evaluation import load_results
 
 
@@ -78,16 +86,33 @@ def describe(info: dict) -> dict:
     }
 
 
-def rate_cell(results: list[dict], key: str) -> str:
+def _pooled_wins(result: dict, key: str) -> tuple[int, int]:
+    """Successes and episodes of one seed's ``key`` (seen, unseen or all views), pooled over its views."""
+    seen = {"success_seen": True, "success_unseen": False, "success_all": None}[key]
+    episodes = _episodes(result, seen)
+    return sum(bool(e["success"]) for e in episodes), len(episodes)
+
+
+def rate_interval(results: list[dict], key: str) -> tuple[float, float, float] | None:
+    """``(rate, low, high)`` of ``key``: over seeds the mean and its 95% t-interval; one seed the
+    pooled episodes' rate and Wilson interval; None when a seed lacks the key."""
     values = [r["summary"][key] for r in results]
-    if any(v is None for v in values):
-        return "n/a"
+    if not values or any(v is None for v in values):
+        return None
     if len(values) == 1:
-        seen = {"success_seen": True, "success_unseen": False, "success_all": None}[key]
-        episodes = _episodes(results[0], seen)  # the pooled episodes' Wilson interval
-        wins = sum(bool(e["success"]) for e in episodes)
-        return f"{format_rate(wins / len(episodes), len(episodes))} ({wins}/{len(episodes)})"
-    return format_seeds(seed_summary(values))
+        wins, n = _pooled_wins(results[0], key)
+        return (wins / n, *wilson_interval(wins, n))
+    s = seed_summary(values)
+    return (s["mean"], *s["ci95"])
+
+
+def rate_cell(results: list[dict], key: str) -> str:
+    if rate_interval(results, key) is None:
+        return "n/a"
+    if len(results) == 1:
+        wins, n = _pooled_wins(results[0], key)
+        return f"{format_rate(wins / n, n)} ({wins}/{n})"
+    return format_seeds(seed_summary([r["summary"][key] for r in results]))
 
 
 def mean_present(values) -> float | None:

@@ -224,11 +224,12 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     )
     tasks = pages["multitask.md"]
     # state bound, baseline seen / unseen, CamVLA seen / unseen, multi-task baseline / CamVLA unseen
-    lift_row = "| Lift | 1 | 100.0% [83.9, 100.0] (20/20) | 50.0% [29.9, 70.1] (10/20) | 50.0% [33.6, 66.4] (16/32) |"
+    lift_row = "| Lift | 1 / 1 / 1 | 100.0% [83.9, 100.0] (20/20) | 50.0% [29.9, 70.1] (10/20) | "
+    lift_row += "50.0% [33.6, 66.4] (16/32) |"
     assert lift_row in tasks
     assert "| 75.0% [57.9, 86.7] (24/32) | n/a | 50.0% [33.6, 66.4] (16/32) | met / met |" in tasks
-    assert "| Door | 3 | 75.0% +- 0.0 [75.0, 75.0] | n/a |" in tasks and "Door_Panda" not in index
-    assert "| Stack | 1 | n/a |" in tasks and "| n/a / **not met** (50%) |" in tasks  # CamVLA 50% < 70%
+    assert "| Door | 3 / 0 / 0 | 75.0% +- 0.0 [75.0, 75.0] | n/a |" in tasks and "Door_Panda" not in index
+    assert "| Stack | 0 / 1 / 1 | n/a |" in tasks and "| n/a / **not met** (50%) |" in tasks  # CamVLA 50% < 70%
     assert "| **mean (tasks run)** |  |  |  | 37.5% |  | 62.5% | n/a | 37.5% |  |" in tasks
     assert "| Lift: camvla-multitask | Lift: camvla | unseen | 32 | 0 | 8 |" in tasks
     assert "Not run yet: Lift/baseline-multitask, " in tasks
@@ -322,3 +323,19 @@ def test_ppo_page_tables_the_recipe_experiments_on_held_out_training_views(tmp_p
     assert "| 4/8 -> 75.0% [" in row and "failures 0.50x; p = 0.5 |" in row  # held out: 4 -> 6 of 8
     assert "| 6/12 -> 100.0% [" in row and "failures 0.00x" in row and "| 20 min |" in row  # trained on
     assert "heldout_residual 6/8 vs heldout_residual_noimage 8/8, 0 vs 2 discordant, McNemar p = 0.5" in page
+
+
+def test_rate_interval_is_the_cells_interval_one_seed_wilson_several_the_t_interval():
+    import report_competence as competence
+
+    from camvla_suite.stats import seed_summary, wilson_interval
+
+    one = fake_results("camvla", lambda az: 0.75, True)  # 4 episodes per view, 3 of them successes
+    wins, n = competence._pooled_wins(one, "success_seen")
+    assert (wins, n) == (3 * n // 4, n) and n > 0
+    assert competence.rate_interval([one], "success_seen") == (wins / n, *wilson_interval(wins, n))
+    seeds = [{"summary": {"success_seen": v}} for v in (0.6, 0.8, 0.9)]
+    s = seed_summary([0.6, 0.8, 0.9])
+    assert competence.rate_interval(seeds, "success_seen") == (s["mean"], *s["ci95"])
+    assert competence.rate_interval([{"summary": {"success_seen": None}}], "success_seen") is None
+    assert competence.rate_interval([], "success_seen") is None
