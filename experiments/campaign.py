@@ -12,6 +12,7 @@ run. So a campaign killed at any point and started again does only what is missi
 Two campaigns side by side on 2 cores: give the one that matters a lower nice value (say 5, the
 other 19). At equal priority a 2-thread BC training next to another job ran at 1.31-1.36 s per
 step, at nice 5 against 19 at 0.70 s (alone about 0.5 s): each of its threads waits for the other.
+The runner's nice reaches its jobs even though each runs in its own session (:func:`carry_niceness`).
 
 What the runner adds to the scripts' own resume:
 
@@ -241,6 +242,7 @@ def _run(cmd: list[str], cwd: Path, env: dict[str, str], out, timeout_s: float |
     """Run ``cmd`` in its own process group, stopped past ``timeout_s`` or when the runner itself is
     interrupted or terminated. Returns (exit code, whether the deadline stopped it)."""
     proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+    carry_niceness(proc.pid)
     try:
         return proc.wait(timeout=None if timeout_s is None else max(timeout_s, 0.0)), False
     except subprocess.TimeoutExpired:
@@ -248,6 +250,23 @@ def _run(cmd: list[str], cwd: Path, env: dict[str, str], out, timeout_s: float |
     except BaseException:  # Ctrl-C or SIGTERM of the runner: its own process group no longer reaches the job
         _stop(proc)
         raise
+
+
+def carry_niceness(pid: int) -> None:
+    """Give the job's session the runner's niceness (``nice -n 19 campaign.py ...``).
+
+    Linux's autogroup scheduling (on by default) shares the CPU between sessions first, and a
+    process's nice counts only inside its own session's group: a job in its own session would get an
+    equal share beside a nice-0 job whatever the runner's nice (measured: 1 core each of 2). The
+    group's own nice, ``/proc/<pid>/autogroup``, is what ranks it. No-op without autogroup.
+    """
+    niceness = os.nice(0)
+    path = Path(f"/proc/{pid}/autogroup")
+    if niceness > 0 and path.exists():
+        try:
+            path.write_text(str(niceness))
+        except OSError as err:  # the job still runs, at the group's default share
+            print(f"[campaign] could not set {path} to nice {niceness}: {err}", flush=True)
 
 
 def parse_until(text: str, now: dt.datetime | None = None) -> dt.datetime:

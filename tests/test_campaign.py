@@ -182,6 +182,17 @@ def test_the_job_stopped_at_the_deadline_takes_its_workers_with_it(root: Path):
         pytest.fail(f"the job's worker {pid} outlived the deadline")
 
 
+@pytest.mark.skipif(not Path("/proc/self/autogroup").exists(), reason="no autogroup scheduling here")
+def test_a_niced_runner_gives_its_niceness_to_the_jobs_session(tmp_path: Path, monkeypatch):
+    # a job runs in its own session, whose autogroup starts at nice 0 whatever the runner's nice
+    monkeypatch.setattr(campaign.os, "nice", lambda increment: 7)  # the runner as if under `nice -n 7`
+    seen = tmp_path / "autogroup"
+    read = f"import time; time.sleep(0.5); open({str(seen)!r}, 'w').write(open('/proc/self/autogroup').read())"
+    with open(tmp_path / "log", "w") as log:
+        assert campaign._run([sys.executable, "-c", read], tmp_path, dict(os.environ), log, None) == (0, False)
+    assert seen.read_text().split()[-1] == "7", seen.read_text()
+
+
 def test_parse_until_takes_the_next_such_time_or_an_iso_date():
     now = campaign.dt.datetime(2026, 12, 18, 6, 0)
     assert campaign.parse_until("07:15", now) == campaign.dt.datetime(2026, 12, 18, 7, 15)
