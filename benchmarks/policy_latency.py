@@ -46,6 +46,9 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+import camvla_suite  # noqa: F401  (first: its process-wide settings must precede torch's import)
+
+# isort: split
 import numpy as np
 import torch
 from torch import nn

@@ -25,6 +25,9 @@ import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import camvla_suite  # noqa: E402, F401  (first: its process-wide settings must precede torch's import)
+
+# isort: split
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 

@@ -11,6 +11,7 @@ The policies arrive with the behaviour-cloning issue; the environments they act 
 - :func:`compute_normalization`: action/proprio mean and std from arrays.
 """
 
+import camvla_suite  # noqa: F401  (first: its process-wide settings must precede torch's import)
 from policies.camvla_lite import CamVLALite, compute_normalization
 from policies.config import PRESETS, PolicyConfig
 from policies.training import TrainConfig, lr_schedule, train

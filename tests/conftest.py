@@ -6,6 +6,8 @@ from pathlib import Path  # noqa: E402
 
 import pytest  # noqa: E402
 
+import camvla_suite  # noqa: E402, F401  (before any test module imports torch: OMP_WAIT_POLICY)
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

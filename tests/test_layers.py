@@ -8,6 +8,7 @@ layer in a fresh interpreter loads no higher layer.
 from __future__ import annotations
 
 import ast
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -62,3 +63,26 @@ def test_importing_a_layer_loads_no_higher_layer(layer):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout
+
+
+#: Where a process can first import torch: the layers, the entry points and the benchmarks that do.
+TORCH_ENTRIES = ["policies", "evaluation.harness", "bc", "ppo_finetune", "evaluate", "ppo_throughput", "policy_latency"]
+
+
+@pytest.mark.parametrize("module", TORCH_ENTRIES)
+def test_torch_loads_after_the_process_wide_settings(module):
+    # libgomp reads OMP_WAIT_POLICY once, when torch loads it: camvla_suite's default must be set by then
+    code = (
+        "import importlib, os, sys\n"
+        "class Watch:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'torch' and 'torch' not in sys.modules:\n"
+        "            print('torch:', os.environ.get('OMP_WAIT_POLICY'))\n"
+        "sys.meta_path.insert(0, Watch())\n"
+        "sys.path[:0] = ['experiments', 'benchmarks']\n"
+        f"importlib.import_module({module!r})\n"
+        "import torch\n"  # a module that defers torch: the check then only says the setting is in place
+    )
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, env=env, check=True)
+    assert out.stdout.strip().splitlines()[0] == "torch: PASSIVE", out.stdout
