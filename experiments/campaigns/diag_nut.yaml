@@ -26,10 +26,12 @@ jobs:
       bc.py env=NutAssemblySquare policy=state data.n_demos=300 name=state_n300 train.steps=5000 train.select_every=5000
       "eval.views=[0]" eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
     done: outputs/diag_nut/NutAssemblySquare_Panda/state_n300/train/policy.pt
-    minutes: 60
-  - name: state_steps20k
+    minutes: 45  # 300 demos (a file of their own) at ~6 s each alone, then 5,000 steps
+  - name: state_steps50k
+    # the stock recipe sees each sample ~19 times in 5,000 steps of 64; robomimic and Diffusion Policy
+    # train low-dim Square for thousands of epochs. A state step costs ~5 ms (OMP_WAIT_POLICY=PASSIVE)
     run: >-
-      bc.py env=NutAssemblySquare policy=state name=state_steps20k train.steps=20000 train.select_every=5000
+      bc.py env=NutAssemblySquare policy=state name=state_steps50k train.steps=50000 train.select_every=25000
       "eval.views=[0]" eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
-    done: outputs/diag_nut/NutAssemblySquare_Panda/state_steps20k/train/policy.pt
-    minutes: 70
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_steps50k/train/policy.pt
+    minutes: 25
