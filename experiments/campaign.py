@@ -9,9 +9,10 @@ run. So a campaign killed at any point and started again does only what is missi
     python experiments/campaign.py experiments/campaigns/ppo_lift.yaml --status   # what is done, what is left
     nohup nice -n 19 python experiments/campaign.py <file> > /tmp/campaign.out 2>&1 &
 
-Two campaigns side by side on 2 cores: give the one that matters a lower nice value (say 5, the
-other 19). At equal priority a 2-thread BC training next to another job ran at 1.31-1.36 s per
-step, at nice 5 against 19 at 0.70 s (alone about 0.5 s): each of its threads waits for the other.
+Two campaigns side by side on 2 cores: give the one that matters a lower nice value (say 0, the
+other 19). A 2-thread BC training step takes ~0.46 s alone; beside an equal-priority job it took
+1.31-1.36 s while OpenMP threads spun in their waits, ~0.87 s with ``OMP_WAIT_POLICY=PASSIVE``
+(camvla_suite's default since 2026-12-18; docs/measurements.md).
 The runner's nice reaches its jobs even though each runs in its own session (:func:`carry_niceness`).
 
 What the runner adds to the scripts' own resume:
