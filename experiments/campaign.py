@@ -10,9 +10,10 @@ run. So a campaign killed at any point and started again does only what is missi
     nohup nice -n 19 python experiments/campaign.py <file> > /tmp/campaign.out 2>&1 &
 
 Two campaigns side by side on 2 cores: give the one that matters a lower nice value (say 0, the
-other 19). A 2-thread BC training step takes ~0.46 s alone; beside an equal-priority job it took
-1.31-1.36 s while OpenMP threads spun in their waits, ~0.87 s with ``OMP_WAIT_POLICY=PASSIVE``
-(camvla_suite's default since 2026-12-18; docs/measurements.md).
+other 19). A 2-thread BC training step takes ~0.46 s alone; beside equal-priority work it took
+1.31-1.36 s (another training) and ~2 s (two rendering processes) while OpenMP threads spun in their
+waits, ~0.87 s beside the rendering with ``OMP_WAIT_POLICY=PASSIVE`` (camvla_suite's default since
+2026-12-18; docs/measurements.md).
 The runner's nice reaches its jobs even though each runs in its own session (:func:`carry_niceness`).
 
 What the runner adds to the scripts' own resume:
