@@ -113,6 +113,9 @@ class RobosuiteAdapter(gym.Env):
         spaces = {IMAGE_KEY: _image_space(self.image_size)} if self.cameras else {}
         spaces.update({f"{IMAGE_KEY}_{name}": _image_space(self.image_size) for name in self.cameras[1:]})
         spaces[PROPRIO_KEY] = gym.spaces.Box(-np.inf, np.inf, (6 + n_grip,), np.float32)
+        #: Named slices of ``obs["object"]`` (robosuite's object observables, e.g. ``SquareNut_quat``:
+        #: quaternions are x, y, z, w); empty without ``object_obs``.
+        self.object_slices: dict[str, slice] = self._object_layout() if self.object_obs else {}
         if self.object_obs:
             spaces[OBJECT_KEY] = gym.spaces.Box(-np.inf, np.inf, self._object_state().shape, np.float32)
         self.observation_space = gym.spaces.Dict(spaces)
@@ -272,6 +275,22 @@ class RobosuiteAdapter(gym.Env):
         # Recomputed from the current (forwarded) state, like the images; no cameras are involved.
         rs_obs = self.rs_env._get_observations(force_update=True)
         return np.asarray(rs_obs.get("object-state", np.zeros(0)), dtype=np.float64)
+
+    def _object_layout(self) -> dict[str, slice]:
+        """Where each object observable sits in robosuite's ``object-state``: the enabled, active
+        observables of modality "object", in the order robosuite concatenates them."""
+        rs = self.rs_env
+        rs_obs = rs._get_observations(force_update=True)
+        slices, start = {}, 0
+        for name, observable in rs._observables.items():
+            if observable.modality == "object" and observable.is_enabled() and observable.is_active():
+                size = int(np.asarray(rs_obs[name]).size)
+                slices[name] = slice(start, start + size)
+                start += size
+        total = int(np.asarray(rs_obs.get("object-state", np.zeros(0))).size)
+        if start != total:
+            raise RuntimeError(f"object observables {list(slices)} span {start} values, object-state has {total}")
+        return slices
 
     def _info(self, success: bool) -> dict[str, Any]:
         info = {"success": success, "is_success": success}

@@ -76,6 +76,7 @@ __all__ = [
     "pose_inverse",
     "project_points",
     "quat_wxyz_to_matrix",
+    "quat_wxyz_to_matrix_torch",
     "quat_wxyz_to_xyzw",
     "quat_xyzw_to_wxyz",
     "random_rotation",
@@ -841,6 +842,35 @@ def axis_angle_to_matrix_torch(omega: torch.Tensor) -> torch.Tensor:
 
     _check_shape(omega.shape, "omega", (3,))
     return _exp_so3(omega, torch)
+
+
+def quat_wxyz_to_matrix_torch(q_wxyz: torch.Tensor) -> torch.Tensor:
+    """Torch version of :func:`quat_wxyz_to_matrix` (``q`` and ``-q`` agree), differentiable.
+
+    A zero quaternion (robosuite reports one for a relative pose it has not computed yet) gives the
+    zero matrix rather than NaNs: this runs inside a network's forward pass, where raising is no help.
+
+    Args:
+        q_wxyz: (..., 4) quaternions ``[w, x, y, z]``.
+
+    Returns:
+        (..., 3, 3) rotation matrices, same dtype and device.
+    """
+    import torch
+
+    _check_shape(q_wxyz.shape, "q_wxyz", (4,))
+    q = q_wxyz / torch.linalg.vector_norm(q_wxyz, dim=-1, keepdim=True).clamp_min(1e-12)
+    w, x, y, z = q.unbind(-1)
+    R = _stack_matrix(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ],
+        torch,
+    )
+    zero = (q_wxyz == 0).all(dim=-1)[..., None, None]
+    return torch.where(zero, torch.zeros_like(R), R)
 
 
 def matrix_to_axis_angle_torch(R: torch.Tensor) -> torch.Tensor:

@@ -261,6 +261,24 @@ def _object_dim(parts) -> int:
     return dims.pop() if dims else 0
 
 
+def object_quat_slots(envs: list[DictConfig]) -> tuple[int, ...]:
+    """Where the tasks' object state holds quaternions: the start of each object observable named
+    ``*_quat`` (:attr:`RobosuiteAdapter.object_slices`); the tasks must agree."""
+    from camvla_suite import make_env
+
+    found = set()
+    for e in envs:
+        env = make_env(e.task, robot=e.robot, camera=None, object_obs=True, base_yaw_deg=e.base_yaw_deg)
+        try:
+            slices = env.unwrapped.object_slices
+        finally:
+            env.close()
+        found.add(tuple(s.start for name, s in slices.items() if name.endswith("_quat") and s.stop - s.start == 4))
+    if len(found) > 1:
+        raise ValueError(f"the tasks' object states hold quaternions at different places {sorted(found)}")
+    return found.pop()
+
+
 def train_azimuths(cfg: DictConfig) -> list[float]:
     from camvla_suite.views import ViewGrid
 
@@ -455,6 +473,8 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages: dic
     else:
         train_ds, valid_ds, instructions, object_dim = build_datasets(cfg, data)
         extra = {"object_dim": object_dim} if object_dim else {}
+        if policy_dict.get("object_rotation") == "matrix":
+            extra["object_quat_slots"] = object_quat_slots(envs)
         policy_cfg = PolicyConfig(**{**policy_dict, **extra, "instructions": tuple(dict.fromkeys(instructions))})
         policy = CamVLALite(policy_cfg)
         train_cfg = TrainConfig(

@@ -69,7 +69,12 @@ import torch.nn.functional as F
 from numpy.typing import ArrayLike
 from torch import nn
 
-from camvla_suite.geometry import axis_angle_to_matrix_torch, matrix_to_axis_angle_torch, rotation_angle_torch
+from camvla_suite.geometry import (
+    axis_angle_to_matrix_torch,
+    matrix_to_axis_angle_torch,
+    quat_wxyz_to_matrix_torch,
+    rotation_angle_torch,
+)
 from camvla_suite.geometry import check_rotation as geometry_check_rotation
 from policies.config import PolicyConfig
 from policies.encoders import (
@@ -308,7 +313,13 @@ class CamVLALite(nn.Module):
             )
             observation_dim = self.pool.out_dim
         else:  # the privileged state bound: normalised object state in place of the image features
-            observation_dim = c.object_dim
+            if c.object_rotation == "matrix" and not c.object_quat_slots:
+                raise ValueError(
+                    "PolicyConfig.object_rotation='matrix' needs object_quat_slots (where obs['object'] holds "
+                    "quaternions: the env's object_slices named *_quat), got ()"
+                )
+            # "matrix": each quaternion's 4 values become its rotation matrix's first two columns (6)
+            observation_dim = c.object_dim + (2 * len(c.object_quat_slots) if c.object_rotation == "matrix" else 0)
         self.language = InstructionEmbedding(
             c.language, c.language_dim, c.instructions, text_encoder, instruction_cache
         )
@@ -429,13 +440,33 @@ class CamVLALite(nn.Module):
             raise ValueError(f"batch['instruction'] must be a string or {b} strings, got {instruction!r}")
         return list(instruction)
 
-    def _object_features(self, batch: Mapping[str, Any], b: int) -> torch.Tensor:
+    def _object_state(self, batch: Mapping[str, Any], b: int) -> torch.Tensor:
         if "object" not in batch:
             raise KeyError("batch has no 'object' (the task's object state): the state policy and aux_object need it")
         obj = torch.as_tensor(batch["object"], dtype=torch.float32).to(self.device)
         if obj.shape != (b, self.config.object_dim):
             raise ValueError(f"object must be (B, {self.config.object_dim}) = ({b}, ...), got {tuple(obj.shape)}")
-        return (obj - self.object_mean) / self.object_std
+        return obj
+
+    def _object_features(self, batch: Mapping[str, Any], b: int) -> torch.Tensor:
+        """The normalised object state (the auxiliary loss's target, and the state policy's input
+        unless ``object_rotation="matrix"``, see :meth:`_object_input`)."""
+        return (self._object_state(batch, b) - self.object_mean) / self.object_std
+
+    def _object_input(self, batch: Mapping[str, Any], b: int) -> torch.Tensor:
+        """The state policy's object features: normalised, each quaternion (x, y, z, w at
+        ``object_quat_slots``) replaced by its rotation matrix's first two columns for
+        ``object_rotation="matrix"``."""
+        features = self._object_features(batch, b)
+        if self.config.object_rotation == "quat":
+            return features
+        obj = self._object_state(batch, b)
+        parts, end = [], 0
+        for start in sorted(self.config.object_quat_slots):
+            R = quat_wxyz_to_matrix_torch(obj[:, [start + 3, start, start + 1, start + 2]])
+            parts += [features[:, end:start], R[:, :, 0], R[:, :, 1]]
+            end = start + 4
+        return torch.cat([*parts, features[:, end:]], dim=-1)
 
     def _proprio_features(self, proprio: torch.Tensor) -> torch.Tensor:
         """(B, P) proprio -> the trunk's proprio features: normalised, the hand's axis-angle (3:6)
@@ -463,7 +494,7 @@ class CamVLALite(nn.Module):
             fmap = self.encoder(self._prepare_images(image, augment))
             observation = self.pool(fmap)
         else:
-            observation = self._object_features(batch, b)
+            observation = self._object_input(batch, b)
         fused = self.trunk(
             torch.cat(
                 [

@@ -54,6 +54,7 @@ LANGUAGES = ("minilm", "learned")
 ACTION_HEADS = ("mse", "flow")
 HAND_EYE_REFRESH = ("chunk", "step", "episode")
 PROPRIO_ROTATIONS = ("axis_angle", "matrix")
+OBJECT_ROTATIONS = ("quat", "matrix")
 
 #: Keyword arguments of the five variants; everything else takes the dataclass defaults.
 PRESETS: dict[str, dict[str, Any]] = {
@@ -90,7 +91,7 @@ TRAINED_AS: dict[str, str] = {"camvla_dagger": "camvla", "camvla_ddagger": "camv
 #: trained with (:meth:`PolicyConfig.from_saved`), where it differs from today's default.
 SAVED_BEFORE_FIELD: dict[str, Any] = {"aux_object": 0.0, "geo_rot_loss": "axis_angle", "proprio_rotation": "axis_angle"}
 
-_TUPLE_FIELDS = ("encoder_channels", "hidden", "head_hidden", "instructions")
+_TUPLE_FIELDS = ("encoder_channels", "hidden", "head_hidden", "instructions", "object_quat_slots")
 
 #: Fields that say how a trained network is *executed* (its label, the rotation source composing its
 #: camera-frame actions, when the hand-eye is re-predicted, the actions run per chunk), not what it
@@ -141,6 +142,12 @@ class PolicyConfig:
     # --- observation -----------------------------------------------------------------------------
     observation: str = "image"  # "image" (RGB + proprio) or "state" (privileged: proprio + obs["object"], no image)
     object_dim: int = 0  # length of obs["object"] for observation="state" or aux_object > 0 (set from the data)
+    # how the state policy sees the object state's quaternions: "quat" as robosuite gives them
+    # (normalised), or "matrix": each one's rotation matrix, first two columns (continuous; q and -q
+    # are one rotation). NutAssemblySquare's nut-to-hand quaternion sits near 180 deg and changes
+    # sign 1,172 times in 100 demos
+    object_rotation: str = "quat"
+    object_quat_slots: tuple[int, ...] = ()  # where each x, y, z, w quaternion starts in obs["object"] (from the env)
     # weight of an auxiliary loss regressing the object state from the image features (beyond the paper;
     # training only: 72 -> 95% seen for the baseline on Lift, docs/competence.md); 0 = the paper's losses
     aux_object: float = 1.0
@@ -196,6 +203,7 @@ class PolicyConfig:
         _choice("language", self.language, LANGUAGES)
         _choice("action_head", self.action_head, ACTION_HEADS)
         _choice("proprio_rotation", self.proprio_rotation, PROPRIO_ROTATIONS)
+        _choice("object_rotation", self.object_rotation, OBJECT_ROTATIONS)
         for name in ("geometric_head", "geo_detach", "geo_rotation_only", "coord_conv", "learn_temperature"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"PolicyConfig.{name} must be a bool, got {getattr(self, name)!r}")
@@ -238,6 +246,21 @@ class PolicyConfig:
                 f"PolicyConfig.aux_object={self.aux_object} regresses the object state from the image: it needs "
                 f"observation='image', got {self.observation!r} (set aux_object=0)"
             )  # object_dim comes from the data (the trainer sets it); CamVLALite checks it is set
+        if self.object_rotation != "quat" and self.observation != "state":
+            raise ValueError(
+                f"PolicyConfig.object_rotation={self.object_rotation!r} changes the state policy's input: it needs "
+                f"observation='state', got {self.observation!r}"
+            )
+        for start in self.object_quat_slots:
+            _integer("object_quat_slots", start, 0, whole=self.object_quat_slots)
+            if self.object_dim and start + 4 > self.object_dim:
+                raise ValueError(
+                    f"PolicyConfig.object_quat_slots={self.object_quat_slots}: a quaternion at {start} runs past "
+                    f"object_dim={self.object_dim}"
+                )
+        ordered = sorted(self.object_quat_slots)
+        if any(b < a + 4 for a, b in zip(ordered, ordered[1:], strict=False)):
+            raise ValueError(f"PolicyConfig.object_quat_slots={self.object_quat_slots} overlap (4 values each)")
         if self.crop >= self.image_size // 2:
             raise ValueError(f"PolicyConfig.crop={self.crop} must be < image_size // 2 = {self.image_size // 2}")
         if self.n_action_steps > self.chunk:

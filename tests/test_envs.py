@@ -311,6 +311,29 @@ def test_object_state_is_optional_and_hand_eye_never_observed():
     env.close()
 
 
+def test_object_slices_name_the_object_state_and_its_quaternions_are_the_nuts():
+    env = camvla_suite.make_env("NutAssemblySquare", camera=None, object_obs=True)
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(np.zeros(7))
+    adapter = env.unwrapped
+    slices = adapter.object_slices
+    assert list(slices) == [
+        "SquareNut_to_robot0_eef_pos",
+        "SquareNut_to_robot0_eef_quat",
+        "SquareNut_pos",
+        "SquareNut_quat",
+    ]
+    assert slices["SquareNut_quat"] == slice(10, 14) and len(obs["object"]) == 14
+    rs = adapter.rs_env
+    nut = rs.obj_body_id[rs.nuts[rs.nut_id].name]
+    np.testing.assert_allclose(obs["object"][slices["SquareNut_pos"]], adapter.sim.data.body_xpos[nut], atol=1e-6)
+    # robosuite's x, y, z, w; MuJoCo's w, x, y, z: the same rotation up to sign
+    q = obs["object"][slices["SquareNut_quat"]].astype(np.float64)
+    R = camvla_suite.geometry.quat_wxyz_to_matrix(camvla_suite.geometry.quat_xyzw_to_wxyz(q))
+    np.testing.assert_allclose(R, adapter.sim.data.body_xmat[nut].reshape(3, 3), atol=1e-5)
+    env.close()
+
+
 def test_drifting_camera_moves_every_step(lift):
     from camvla_suite.views import DriftingCamera
 

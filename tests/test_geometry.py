@@ -216,6 +216,19 @@ def test_quaternion_batched() -> None:
     np.testing.assert_allclose(R, quat_wxyz_to_matrix(matrix_to_quat_wxyz(R)), rtol=0, atol=1e-12)
 
 
+def test_torch_quaternion_matches_numpy_for_q_and_minus_q_and_zero_gives_zero() -> None:
+    import torch
+
+    from camvla_suite.geometry import quat_wxyz_to_matrix_torch
+
+    q = np.random.default_rng(4).normal(size=(7, 4))
+    R = quat_wxyz_to_matrix_torch(torch.from_numpy(q))
+    np.testing.assert_allclose(R.numpy(), quat_wxyz_to_matrix(q), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(quat_wxyz_to_matrix_torch(torch.from_numpy(-q)).numpy(), R.numpy(), atol=1e-12)
+    zero = quat_wxyz_to_matrix_torch(torch.zeros(2, 4))
+    assert torch.equal(zero, torch.zeros(2, 3, 3))
+
+
 # --------------------------------------------------------------------------------------------------
 # Poses
 # --------------------------------------------------------------------------------------------------

@@ -50,6 +50,7 @@ VARIANTS = {
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
+STATE14 = {"observation": "state", "aux_object": 0, "object_dim": 14}  # NutAssemblySquare's object state
 
 
 def tiny(preset: str = "camvla", **overrides) -> PolicyConfig:
@@ -169,6 +170,17 @@ def test_config_dict_round_trip_and_unknown_keys():
         ({"instructions": ("a", "a")}, "'a'"),
         ({"image_size": True}, "True"),
         ({"proprio_rotation": "quat"}, "proprio_rotation.*'quat'"),
+        ({"object_rotation": "euler"}, "object_rotation.*'euler'"),
+        ({"object_rotation": "matrix"}, "object_rotation='matrix'.*observation='state'"),
+        (
+            {"observation": "state", "aux_object": 0, "object_dim": 14, "object_quat_slots": (3, 12)},
+            "at 12 runs past object_dim=14",
+        ),
+        ({**STATE14, "object_quat_slots": (3, 5)}, r"\(3, 5\) overlap"),
+        (
+            {"observation": "state", "aux_object": 0, "object_dim": 14, "object_quat_slots": (-1,)},
+            "object_quat_slots.*-1",
+        ),
     ],
 )
 def test_config_validation_names_the_bad_value(kwargs, needle):
@@ -459,6 +471,34 @@ def test_matrix_proprio_is_continuous_where_axis_angle_folds():
     # the features are the hand's rotation matrix, columns x and y
     R = geometry.axis_angle_to_matrix(near[0][3:6])
     np.testing.assert_allclose(matrix[0, 3:9].numpy(), np.r_[R[:, 0], R[:, 1]], atol=1e-6)
+
+
+def test_matrix_object_state_is_the_same_for_q_and_minus_q():
+    """The state policy's quaternions (robosuite's x, y, z, w) become their rotation matrices' first
+    two columns: a quaternion and its negative (one rotation; NutAssemblySquare's nut-to-hand
+    quaternion changes sign ~12 times per demo) give the same input; the other entries stay normalised."""
+    slots = (3, 10)
+    cfg = tiny("state", object_dim=14, object_rotation="matrix", object_quat_slots=slots)
+    policy = CamVLALite(cfg)
+    policy.object_mean.copy_(torch.linspace(-1, 1, 14))
+    policy.object_std.copy_(torch.linspace(0.5, 2, 14))
+    obj = torch.randn(4, 14, generator=torch.Generator().manual_seed(0))
+    flipped = obj.clone()
+    flipped[:, 3:7] *= -1
+    flipped[:, 10:14] *= -1
+    features = policy._object_input({"object": obj}, 4)
+    assert features.shape == (4, 18)
+    torch.testing.assert_close(policy._object_input({"object": flipped}, 4), features)
+    normalised = (obj - policy.object_mean) / policy.object_std
+    torch.testing.assert_close(features[:, :3], normalised[:, :3])  # nut-to-hand position
+    torch.testing.assert_close(features[:, 9:12], normalised[:, 7:10])  # nut position
+    q = obj[1, 10:14].numpy().astype(np.float64)  # x, y, z, w
+    R = geometry.quat_wxyz_to_matrix(geometry.quat_xyzw_to_wxyz(q))
+    np.testing.assert_allclose(features[1, 12:18].numpy(), np.r_[R[:, 0], R[:, 1]], atol=1e-6)
+    loss, _ = policy({**random_batch(b=4, chunk=cfg.chunk), "object": obj})
+    assert torch.isfinite(loss)
+    with pytest.raises(ValueError, match="object_rotation='matrix' needs object_quat_slots"):
+        CamVLALite(tiny("state", object_dim=14, object_rotation="matrix"))
 
 
 def test_checkpoint_without_proprio_rotation_loads_as_axis_angle(tmp_path):
