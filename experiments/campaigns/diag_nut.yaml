@@ -35,3 +35,12 @@ jobs:
       "eval.views=[0]" eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
     done: outputs/diag_nut/NutAssemblySquare_Panda/state_steps50k/train/policy.pt
     minutes: 25
+  - name: state_objmatrix50k
+    # the nut-to-hand quaternion sits near 180 deg and changes sign ~12 times per demo: its rotation
+    # matrix instead (policy.object_rotation=matrix), at the 50k-step budget
+    run: >-
+      bc.py env=NutAssemblySquare policy=state policy.object_rotation=matrix name=state_objmatrix50k
+      train.steps=50000 train.select_every=25000 "eval.views=[0]" eval.episodes=20 eval.progress=false
+      out_root=outputs/diag_nut
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_objmatrix50k/train/policy.pt
+    minutes: 25
