@@ -110,6 +110,17 @@ def test_bc_debug_baseline(tmp_path, debug_lift_data):
     assert "| baseline | none |" in proc.stdout
 
 
+@pytest.mark.robosuite
+def test_bc_debug_state_bound_reads_the_cube_quaternion_as_a_matrix(tmp_path, debug_lift_data):
+    import torch
+
+    run_bc(tmp_path, "policy=state", "policy.object_rotation=matrix", "train.steps=2", data=debug_lift_data)
+    (path,) = (tmp_path / "runs" / "Lift_Panda").glob("*/train/policy.pt")
+    config = torch.load(path, map_location="cpu", weights_only=False)["config"]
+    # Lift's object state: cube_pos (0:3), cube_quat (3:7), gripper_to_cube_pos (7:10)
+    assert config["object_rotation"] == "matrix" and list(config["object_quat_slots"]) == [3]
+
+
 def test_command_line_variants_map_to_the_papers_names():
     from policies.config import PRESETS
 
