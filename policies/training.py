@@ -72,6 +72,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler, Subset
 from camvla_suite.data.dataset import collate
 from camvla_suite.logs import progress
 from policies.camvla_lite import CamVLALite, atomic_torch_save, compute_normalization
+from policies.config import PolicyConfig
 from policies.precision import PRECISIONS, autocast, keep_freed_memory, resolve_precision
 
 __all__ = [
@@ -400,8 +401,14 @@ def _restore(
     ckpt = torch.load(path, map_location="cpu", weights_only=True)
     if not isinstance(ckpt, dict) or ckpt.get("format") != TRAIN_CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not a training checkpoint (format {TRAIN_CHECKPOINT_FORMAT!r})")
-    if ckpt["policy_config"] != policy.config.to_dict():
-        raise ValueError(f"{path} was written for another policy config; resume with the same PolicyConfig")
+    # a checkpoint that predates a field was trained as PolicyConfig.from_saved reads it
+    saved, now = PolicyConfig.from_saved(ckpt["policy_config"]).to_dict(), policy.config.to_dict()
+    if saved != now:
+        differ = {k: (saved.get(k), now.get(k)) for k in sorted(set(saved) | set(now)) if saved.get(k) != now.get(k)}
+        raise ValueError(
+            f"{path} was written for another policy config (field: (checkpoint, now) {differ}); "
+            "resume with the same PolicyConfig"
+        )
     saved_world = ckpt.get("world_size", 1)  # absent from single-process checkpoints of earlier versions
     for key, then, now in (
         ("seed", ckpt["seed"], cfg.seed),

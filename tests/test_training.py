@@ -233,6 +233,22 @@ def test_resume_after_kill_matches_uninterrupted_run(tmp_path):
         torch.testing.assert_close(a, b, rtol=0, atol=1e-6, msg=k)
 
 
+def test_resume_reads_a_checkpoint_that_predates_a_field_and_names_a_changed_one(tmp_path):
+    """A run interrupted before a field was added (its default = what the run trained with) resumes
+    under the new code; a field that really changed is refused, by name."""
+    ds = SyntheticDemos(16)
+    cfg = config(tmp_path, steps=4, warmup_steps=0, checkpoint_every=2)
+    train(make_policy(), ds, cfg)
+    path = tmp_path / "run" / CHECKPOINT_NAME
+    ckpt = torch.load(path, weights_only=True)
+    del ckpt["policy_config"]["object_rotation"], ckpt["policy_config"]["object_quat_slots"]
+    ckpt["step"] = 2
+    torch.save(ckpt, path)
+    assert train(make_policy(), ds, cfg, resume=True)["steps"] == 4
+    with pytest.raises(ValueError, match=r"'chunk': \(4, 5\)"):
+        train(make_policy(chunk=5), ds, cfg, resume=True)
+
+
 def test_checkpoint_write_failure_keeps_previous_checkpoint(tmp_path, monkeypatch):
     ds = SyntheticDemos(16)
     real_save = torch.save
