@@ -27,15 +27,15 @@ expert grasps), and each episode also records the nut's final distance to the pe
 The grasped object is Lift's cube, Stack's red cube (``cubeA``), PickPlaceCan's can or
 NutAssemblySquare's square nut.
 
-For every episode it also measures the **first grasp**: the gripper-to-cube offset (cm) at the
-first step the gripper command turns to closing, split into the component along the camera's ray
-to the cube (``depth_cm``, positive = the gripper beyond the cube, as seen from the camera) and the
-component across it (``lateral_cm``). A camera-frame policy whose failures sit at the extreme
-views with a large depth offset misjudges the cube's distance from the camera, not its direction.
-The final object position (``final_pos``, world m) and hand distance (``final_dist_cm``) are kept,
-and how far the hand turned after the first grasp (``hand_turn_deg``, the largest angle from its
-orientation then): a scripted expert holds it within 2 deg, so a policy that turns further is off
-its demos (PickPlaceCan's state policy: see docs/competence.md).
+For every episode it also measures the **first grasp**: the gripper-to-cube offset (cm; to the
+nut's handle for the nut) at the first step the gripper command turns to closing, split into the
+component along the camera's ray to the cube (``depth_cm``, positive = the gripper beyond the cube,
+as seen from the camera) and the component across it (``lateral_cm``). A camera-frame policy whose
+failures sit at the extreme views with a large depth offset misjudges the cube's distance from the
+camera, not its direction. The final object position (``final_pos``, world m) and hand distance
+(``final_dist_cm``) are kept, and how far the hand turned after the first grasp (``hand_turn_deg``,
+the largest angle from its orientation then): a scripted expert holds it within 2 deg, so a policy
+that turns further is off its demos (PickPlaceCan's state policy: see docs/competence.md).
 
 Usage:
     python experiments/failure_modes.py --results <eval_dir>/results.json --policy <run>/train/policy.pt
@@ -165,9 +165,9 @@ class GraspProbe:
         if self.grasp is None and float(action[-1]) > 0.0:  # robosuite: +1 closes the gripper
             self.R_grasp = R_eef
             T_world_cam = np.asarray(env.unwrapped.T_world_cam(), np.float64)
-            ray = cube - T_world_cam[:3, 3]
+            ray = target - T_world_cam[:3, 3]  # to where the gripper should close (the nut's handle)
             ray /= np.linalg.norm(ray)
-            offset = eef - cube
+            offset = eef - target
             depth = float(offset @ ray)
             self.grasp = {
                 "step": self.t,

@@ -104,3 +104,19 @@ def test_nut_over_its_peg_but_not_down_is_at_peg_and_its_heading_error_folds_at_
     assert measures["peg_xy_cm"] == pytest.approx(7.0, abs=1e-6)
     assert measures["yaw_err_deg"] == pytest.approx(10.0, abs=1e-6)
     env.close()
+
+
+def test_the_nuts_first_grasp_offset_is_to_its_handle():
+    env = EnvSpec("NutAssemblySquare").make(camera="agentview", image_size=32)
+    env.reset(seed=0)
+    probe = failure_modes.GraspProbe(env)
+    close = np.r_[np.zeros(6), 1.0]
+    obs, _, _, _, info = env.step(close)
+    probe(env, close, obs, info)
+    rs = probe.rs
+    eef = np.array(rs.sim.data.site_xpos[probe.site])
+    handle = np.array(rs.sim.data.site_xpos[probe.reach_site])
+    centre = np.array(rs.sim.data.body_xpos[probe.body])
+    assert probe.grasp["dist_cm"] == pytest.approx(100 * np.linalg.norm(eef - handle), abs=1e-6)
+    assert abs(np.linalg.norm(eef - handle) - np.linalg.norm(eef - centre)) > 0.005  # the two differ here
+    env.close()
