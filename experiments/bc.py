@@ -105,7 +105,10 @@ def training_recipe(config: dict) -> dict:
     existed still match) and without the execution-only and bookkeeping fields."""
     from policies import PolicyConfig
 
-    policy = PolicyConfig.from_saved(config["policy"]).network()
+    fields = dict(config["policy"])
+    if fields.get("observation") == "state" and not fields.get("object_dim"):
+        fields["object_dim"] = 1  # set from the data at training (0 in the resolved config): a placeholder
+    policy = PolicyConfig.from_saved(fields).network()
     policy.pop("instructions", None)
     train = {k: v for k, v in config["train"].items() if k not in BOOKKEEPING}
     data = {k: config["data"][k] for k in ("n_demos", "seed", "noise", "path", "train_views")}

@@ -155,6 +155,19 @@ def test_training_recipe_ignores_execution_options_only():
     assert bc.training_recipe(same) == bc.training_recipe(config)
 
 
+def test_the_state_bounds_recipe_reads_although_its_object_dim_comes_from_the_data():
+    config = OmegaConf.to_container(compose_job("variants", ["policy=state"]), resolve=True)
+    assert config["policy"]["object_dim"] == 0  # bc.py sets it from the demos
+    executed = json.loads(json.dumps(config))
+    executed["policy"]["n_action_steps"] = 1
+    assert bc.training_recipe(executed) == bc.training_recipe(config)
+    matrix = json.loads(json.dumps(config))
+    matrix["policy"]["object_rotation"] = "matrix"
+    assert bc.recipe_differences(bc.training_recipe(matrix), bc.training_recipe(config)) == [
+        "policy.object_rotation: 'matrix' vs 'quat'"
+    ]
+
+
 @pytest.mark.robosuite
 def test_weights_of_another_recipe_are_refused_naming_the_difference(tmp_path, debug_lift_data):
     """weights=<run> evaluates a finished run's weights only if it was trained with this recipe."""
