@@ -44,13 +44,14 @@ jobs:
       out_root=outputs/diag_nut
     done: outputs/diag_nut/NutAssemblySquare_Panda/state_objmatrix50k/train/policy.pt
     minutes: 25
-  - name: state_steps50k_k1
-    # state_steps50k's weights re-planning every step instead of every 5 (an execution option): the
-    # peg needs ~2 deg and ~4 mm. On the selection's own 39 placements (seeds 2,000,000.., one view: the
-    # state policy sees no image), so the two are paired episode by episode
+  - name: state_objmatrix50k_k1
+    # state_objmatrix50k's weights re-planning every step instead of every 5 (an execution option):
+    # the peg needs ~2 deg and ~4 mm. On the selection's own 39 placements (seeds 2,000,000.., one
+    # view: the state policy sees no image), so the two are paired episode by episode
     run: >-
-      bc.py env=NutAssemblySquare policy=state weights=outputs/diag_nut/NutAssemblySquare_Panda/state_steps50k
-      policy.n_action_steps=1 name=state_steps50k_k1 "eval.views=[0]" eval.episodes=39 eval.seed=2000000
+      bc.py env=NutAssemblySquare policy=state policy.object_rotation=matrix train.steps=50000
+      train.select_every=25000 weights=outputs/diag_nut/NutAssemblySquare_Panda/state_objmatrix50k
+      policy.n_action_steps=1 name=state_objmatrix50k_k1 "eval.views=[0]" eval.episodes=39 eval.seed=2000000
       eval.placements=distinct eval.progress=false out_root=outputs/diag_nut
-    done: outputs/diag_nut/NutAssemblySquare_Panda/state_steps50k_k1/run.json
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_objmatrix50k_k1/run.json
     minutes: 10
