@@ -70,16 +70,9 @@ jobs:
     done: outputs/ppo_recipe/Lift_Panda/heldout30_camera_residual_noimage_hardviews/seed2/eval_select/after/results.json
     carries_over: true
     env: {OMP_NUM_THREADS: "1"}
-  # The baseline BC seeds do not depend on the residual's recipe: they run while the held-out results are
-  # read, and the base-frame PPO runs below take the recipe that wins there.
-  - name: bc_baseline_seed1
-    run: bc.py env=Lift policy=baseline "seeds=[0,1]" eval.episodes=20 out_root=outputs/competence eval.progress=false
-    done: outputs/competence/Lift_Panda/baseline/seed1/run.json
-    minutes: 110
-  - name: bc_baseline_seed2
-    run: bc.py env=Lift policy=baseline "seeds=[0,1,2]" eval.episodes=20 out_root=outputs/competence eval.progress=false
-    done: outputs/competence/Lift_Panda/baseline/seed2/run.json
-    minutes: 110
+  # The held-out views showed no difference between the two residuals (229 vs 232 of 240, p = 0.55):
+  # the base frame takes the image residual, as the camera seeds did. Its seed 0 goes first: it needs
+  # only baseline seed 0 and carries over, so it can fill the end of a session a BC training would not.
   - name: ppo_base_seed0
     run: >-
       ppo_finetune.py env=Lift action_frame=base seed=0 init=outputs/competence/Lift_Panda/baseline/seed0/train/policy.pt
@@ -88,6 +81,14 @@ jobs:
     done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed0/eval_after/results.json
     carries_over: true
     env: {OMP_NUM_THREADS: "1"}
+  - name: bc_baseline_seed1
+    run: bc.py env=Lift policy=baseline "seeds=[0,1]" eval.episodes=20 out_root=outputs/competence eval.progress=false
+    done: outputs/competence/Lift_Panda/baseline/seed1/run.json
+    minutes: 110
+  - name: bc_baseline_seed2
+    run: bc.py env=Lift policy=baseline "seeds=[0,1,2]" eval.episodes=20 out_root=outputs/competence eval.progress=false
+    done: outputs/competence/Lift_Panda/baseline/seed2/run.json
+    minutes: 110
   - name: ppo_base_seed1
     run: >-
       ppo_finetune.py env=Lift action_frame=base seed=1 init=outputs/competence/Lift_Panda/baseline/seed1/train/policy.pt
