@@ -57,3 +57,12 @@ jobs:
       eval.placements=distinct eval.progress=false out_root=outputs/diag_nut
     done: outputs/diag_nut/NutAssemblySquare_Panda/state_objmatrix50k_k1/run.json
     minutes: 10
+  - name: state_objmatrix50k_k10
+    # the same weights executing whole chunks of 10 (k = 1 gave 15/39 against k = 5's 27/39)
+    run: >-
+      bc.py env=NutAssemblySquare policy=state policy.object_rotation=matrix train.steps=50000
+      train.select_every=25000 weights=outputs/diag_nut/NutAssemblySquare_Panda/state_objmatrix50k
+      policy.n_action_steps=10 name=state_objmatrix50k_k10 "eval.views=[0]" eval.episodes=39 eval.seed=2000000
+      eval.placements=distinct eval.progress=false out_root=outputs/diag_nut
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_objmatrix50k_k10/run.json
+    minutes: 10
