@@ -25,10 +25,10 @@ jobs:
     # the matrix policy's validation loss levels off at ~0.027 by 35k steps: 3x the demos
     run: >-
       bc.py env=NutAssemblySquare policy=state policy.object_rotation=matrix data.n_demos=300
-      name=state_objmatrix50k_n300 train.steps=50000 train.select_every=25000 "eval.views=[0]"
+      name=state_objmatrix50k_n300 train.steps=50000 train.select_every=50000 "eval.views=[0]"
       eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
     done: outputs/diag_nut/NutAssemblySquare_Panda/state_objmatrix50k_n300/train/policy.pt
-    minutes: 50  # 300 demos (a file of their own) at ~6 s each alone, 50,000 steps, 2 selections
+    minutes: 45  # 300 demos (a file of their own) at ~6 s each alone, 50,000 steps, one selection
   - name: state_steps50k
     # the stock recipe sees each sample ~19 times in 5,000 steps of 64; robomimic and Diffusion Policy
     # train low-dim Square for thousands of epochs. A state step costs ~5 ms (OMP_WAIT_POLICY=PASSIVE)
