@@ -202,6 +202,18 @@ def _stack_matrix(rows: list[list[Any]], xp: ModuleType) -> Any:
     return xp.stack([xp.stack(row, -1) for row in rows], -2)
 
 
+def _unit_quat_matrix(w: Any, x: Any, y: Any, z: Any, xp: ModuleType) -> Any:
+    """(..., 3, 3) rotation of the unit quaternion with entries ``w, x, y, z`` (each (...))."""
+    return _stack_matrix(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ],
+        xp,
+    )
+
+
 def _exp_so3(omega: Any, xp: ModuleType) -> Any:
     """Rodrigues' formula R = I + A [w]x + B [w]x^2 with A = sin(t)/t, B = (1 - cos t)/t^2."""
     wx, wy, wz = omega[..., 0], omega[..., 1], omega[..., 2]
@@ -371,15 +383,7 @@ def quat_wxyz_to_matrix(q_wxyz: ArrayLike) -> np.ndarray:
     if q.size and norm.min() < 1e-12:
         index = tuple(int(i) for i in np.argwhere(norm[..., 0] < 1e-12)[0])
         raise ValueError(f"q_wxyz has zero norm at index {index}: {q[index]}")
-    w, x, y, z = np.moveaxis(q / norm, -1, 0)
-    return _stack_matrix(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ],
-        np,
-    )
+    return _unit_quat_matrix(*np.moveaxis(q / norm, -1, 0), np)
 
 
 def matrix_to_quat_wxyz(R: ArrayLike) -> np.ndarray:
@@ -860,15 +864,7 @@ def quat_wxyz_to_matrix_torch(q_wxyz: torch.Tensor) -> torch.Tensor:
 
     _check_shape(q_wxyz.shape, "q_wxyz", (4,))
     q = q_wxyz / torch.linalg.vector_norm(q_wxyz, dim=-1, keepdim=True).clamp_min(1e-12)
-    w, x, y, z = q.unbind(-1)
-    R = _stack_matrix(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ],
-        torch,
-    )
+    R = _unit_quat_matrix(*q.unbind(-1), torch)
     zero = (q_wxyz == 0).all(dim=-1)[..., None, None]
     return torch.where(zero, torch.zeros_like(R), R)
 

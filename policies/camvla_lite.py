@@ -457,10 +457,10 @@ class CamVLALite(nn.Module):
         """The state policy's object features: normalised, each quaternion (x, y, z, w at
         ``object_quat_slots``) replaced by its rotation matrix's first two columns for
         ``object_rotation="matrix"``."""
-        features = self._object_features(batch, b)
+        obj = self._object_state(batch, b)
+        features = (obj - self.object_mean) / self.object_std
         if self.config.object_rotation == "quat":
             return features
-        obj = self._object_state(batch, b)
         parts, end = [], 0
         for start in sorted(self.config.object_quat_slots):
             R = quat_wxyz_to_matrix_torch(obj[:, [start + 3, start, start + 1, start + 2]])
