@@ -66,3 +66,22 @@ jobs:
       eval.placements=distinct eval.progress=false out_root=outputs/diag_nut
     done: outputs/diag_nut/NutAssemblySquare_Panda/state_objmatrix50k_k10/run.json
     minutes: 10
+  - name: state_objmatrix100k_n300_wide
+    # state_objmatrix50k_n300 (76.9%) ended with training loss 0.019 against validation 0.021: not
+    # over-fitting but under-fitting, so twice the steps and twice the widths (trunk 512x2, head 512)
+    run: >-
+      bc.py env=NutAssemblySquare policy=state policy.object_rotation=matrix data.n_demos=300
+      "policy.hidden=[512,512]" "policy.head_hidden=[512]" name=state_objmatrix100k_n300_wide
+      train.steps=100000 train.select_every=50000 "eval.views=[0]" eval.episodes=20 eval.progress=false
+      out_root=outputs/diag_nut
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_objmatrix100k_n300_wide/train/policy.pt
+    minutes: 40
+  - name: state_objmatrix50k_n300_flow
+    # the failures turn the hand ~150 deg where the successes turn ~94: the expert's discrete heading
+    # choice near its boundaries, which a flow-matching head can represent and an MSE head averages
+    run: >-
+      bc.py env=NutAssemblySquare policy=state policy.object_rotation=matrix data.n_demos=300
+      policy.action_head=flow name=state_objmatrix50k_n300_flow train.steps=50000 train.select_every=50000
+      "eval.views=[0]" eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_objmatrix50k_n300_flow/train/policy.pt
+    minutes: 30
