@@ -120,13 +120,17 @@ jobs:
       bc.py env=Door policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed2/run.json
     minutes: 130
-  # NutAssemblySquare's image policies after the other tasks' seeds: its state bound failed its gate
-  # (5.1% on the selection rollouts at 5k steps); its recipe is being fixed first (docs/competence.md).
+  # NutAssemblySquare's state bound on its own recipe (docs/competence.md, NutAssemblySquare): the
+  # stock one (5k steps, 100 demos) scored 5.1% on the selection rollouts; 300 demos, the object
+  # quaternions as rotation matrices, a 512-wide net and 50k steps scored 94.9% (37/39, diag_nut's
+  # state_objmatrix100k_n300_wide at its 50k snapshot). Its image policies after the other tasks' seeds.
   - name: state_NutAssemblySquare
     run: >-
-      bc.py env=NutAssemblySquare policy=state train.steps=5000 "eval.views=[0]" eval.episodes=100 "seeds=[0,1,2]" eval.progress=false out_root=outputs/competence
+      bc.py env=NutAssemblySquare policy=state policy.object_rotation=matrix data.n_demos=300
+      "policy.hidden=[512,512]" "policy.head_hidden=[512]" train.steps=50000 train.select_every=25000
+      "eval.views=[0]" eval.episodes=100 "seeds=[0,1,2]" eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/state-custom_views/seed2/run.json
-    minutes: 90
+    minutes: 120  # per seed ~11 min of training, two 39-rollout selections and 100 test rollouts
   - name: camvla_NutAssemblySquare_seed0
     run: >-
       bc.py env=NutAssemblySquare policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
