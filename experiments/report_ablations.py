@@ -311,6 +311,18 @@ def _seeds_of(r: dict | None) -> list[dict]:
     return [] if r is None else r.get("_seeds", [r])
 
 
+def _state_recipe(r: dict) -> str:
+    """What a state-bound run trained on, from its run.json config: demos (and their noise), steps,
+    widths and the object rotation input, e.g. ``300 demos, 50,000 steps, 512x2 / 512, matrix``."""
+    config = r.get("_config")
+    if config is None:
+        return "recipe not recorded"
+    data, p = config["data"], config["policy"]
+    demos = f"{data['n_demos']} demos" + (f" (noise {data['noise']:g})" if data.get("noise") else "")
+    widths = f"{'x'.join(map(str, p['hidden']))} / {'x'.join(map(str, p['head_hidden']))}"
+    return f"{demos}, {config['train']['steps']:,} steps, {widths}, object rotation {p.get('object_rotation', 'quat')}"
+
+
 def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
     """Paper Table 1: per task, the state bound, the single-task baseline and CamVLA on seen and unseen
     views (over seeds), the multi-task policies, whether the competence targets are met, and the
@@ -380,6 +392,9 @@ def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
         "",
     ]
     lines += _table(header, rows) + [f"![tasks]({plot.name})", ""]
+    recipes = [f"{t}: {_state_recipe(s)}" for t in TASKS for s in [_state_bound(by_task.get(t, {}))] if s is not None]
+    if recipes:
+        lines += ["State-bound recipes (trunk / head widths): " + "; ".join(recipes) + ".", ""]
     pairs = [(f"{t}: camvla", f"{t}: baseline") for t in TASKS]
     pairs += [(f"{t}: {v}-multitask", f"{t}: {v}") for t in TASKS for v in ("baseline", "camvla")]
     tests = competence.comparisons(tested, pairs)
@@ -390,7 +405,8 @@ def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
     lines += compute_note(used)
     lines += missing_note(missing, "python experiments/bc.py -m ablation=multitask")
     if any(m.endswith("-multitask") for m in missing):
-        lines += [f"The multi-task rows: `{MULTI_COMMAND}`; the state bound: `{STATE_COMMAND}`.", ""]
+        state_note = "each task's exact command is in experiments/campaigns/tables.yaml; NutAssemblySquare's differs"
+        lines += [f"The multi-task rows: `{MULTI_COMMAND}`; the state bound: `{STATE_COMMAND}` ({state_note}).", ""]
     return "\n".join(lines)
 
 

@@ -173,6 +173,9 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     for seed in range(3):
         res = fake_results("state", lambda a: 0.75, False)
         write(bc / "Door_Panda" / "state-custom_views" / f"seed{seed}" / "eval" / "results.json", res)
+    recipe = {"data": {"n_demos": 300, "noise": 0.0}, "train": {"steps": 50000}, "name": "state-custom_views"}
+    recipe["policy"] = {"hidden": [512, 512], "head_hidden": [512], "object_rotation": "matrix"}
+    write(bc / "Door_Panda" / "state-custom_views" / "seed0" / "run.json", {"config": recipe})
     multi = bc / "Lift+Stack_Panda" / "camvla"  # one multi-task policy, evaluated per task
     for task, success in (("Lift", 0.5), ("Stack", 0.25)):
         write(multi / "seed0" / "eval" / task / "results.json", fake_results("camvla", lambda a, s=success: s, True))
@@ -229,6 +232,9 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     assert lift_row in tasks
     assert "| 75.0% [57.9, 86.7] (24/32) | n/a | 50.0% [33.6, 66.4] (16/32) | met / met |" in tasks
     assert "| Door | 3 / 0 / 0 | 75.0% +- 0.0 [75.0, 75.0] | n/a |" in tasks and "Door_Panda" not in index
+    # each state bound's recipe, read from its run.json (the Lift run has none)
+    recipes = "Lift: recipe not recorded; Door: 300 demos, 50,000 steps, 512x512 / 512, object rotation matrix."
+    assert recipes in tasks
     assert "| Stack | 0 / 1 / 1 | n/a |" in tasks and "| n/a / **not met** (50%) |" in tasks  # CamVLA 50% < 70%
     assert "| **mean (tasks run)** |  |  |  | 37.5% |  | 62.5% | n/a | 37.5% |  |" in tasks
     assert "| Lift: camvla-multitask | Lift: camvla | unseen | 32 | 0 | 8 |" in tasks
