@@ -9,16 +9,23 @@ logs, the BC ``policy.pt`` a PPO run starts from), so those are mirrored into th
     outputs/competence/Lift_Panda/camvla/seed0/eval/results.json
     -> reports/runs/competence/Lift_Panda/camvla/seed0/eval/results.json
 
-What is kept: text results (``*.json``, ``*.csv``, ``*.md``), final weights (``policy.pt``), and a
-PPO run's resumable state (``ppo.zip``, ``vecnormalize.pkl``; ``view_curriculum.json`` is JSON).
-What is not: training checkpoints with optimiser state (``checkpoint.pt``), ``policy_last.pt``,
-TensorBoard logs, videos, plots (the report command redraws them) and Hydra's config copies.
+What is kept: text results (``*.json``, ``*.csv``, ``*.md``), final weights (``policy.pt``), a
+PPO run's resumable state (``ppo.zip``, ``vecnormalize.pkl``; ``view_curriculum.json`` is JSON), and
+an unfinished BC training's resumable state: a ``train/`` folder with a ``checkpoint.pt`` and no
+``run.json`` beside it yet keeps that checkpoint (weights, optimiser, RNG states: the resume is
+exact) and the best-scoring selection snapshot its ``selection.json`` names (the one the training
+would pick so far), so that ``bc.py`` continues it on a new machine instead of starting at step 0.
+Once the run has its ``run.json``, ``save`` deletes that resume state from the archive again (git's
+history keeps each saved version: ~19 MB for a CamVLA-lite checkpoint).
+What is not: finished trainings' checkpoints, the other snapshots, ``policy_last.pt``, TensorBoard
+logs, videos, plots (the report command redraws them) and Hydra's config copies.
 
 Usage:
     python experiments/archive.py save outputs/competence outputs/ppo   # then git add reports/runs
     python experiments/archive.py restore                                # on a new machine
 
-``save`` copies what is new or changed and refuses a kept file over ``--max-mb`` (naming it);
+``save`` copies what is new or changed and refuses a kept file over ``--max-mb`` (naming it; a
+resume file over ``RESUME_MAX_MB``);
 ``restore`` copies back what ``outputs/`` lacks and never overwrites a file that is there (a run
 that went on after it was archived is newer), unless ``--force``. Both write atomically, so a
 killed copy leaves no half-written file behind.
@@ -29,6 +36,7 @@ from __future__ import annotations
 import argparse
 import filecmp
 import fnmatch
+import json
 import logging
 import os
 import shutil
@@ -48,6 +56,9 @@ KEPT = ("*.json", "*.csv", "*.md", "policy.pt", "ppo.zip", "vecnormalize.pkl")
 SKIPPED_DIRS = ("tb", "videos", ".hydra")
 #: the largest file ``save`` keeps by default (a CamVLA-lite policy.pt is about 6 MB)
 MAX_MB = 16.0
+#: the largest resume file (checkpoint.pt, a snapshot) of an unfinished BC training (CamVLA-lite: ~19 MB)
+RESUME_MAX_MB = 32.0
+CHECKPOINT, SNAPSHOTS = "checkpoint.pt", "snapshots"
 
 
 @dataclass
@@ -57,20 +68,48 @@ class Summary:
     copied: list[str] = field(default_factory=list)
     unchanged: list[str] = field(default_factory=list)
     kept: list[str] = field(default_factory=list)  # restore: present and different, left as it was
+    removed: list[str] = field(default_factory=list)  # save: resume files of trainings that have finished
 
     def line(self) -> str:
-        return f"{len(self.copied)} copied, {len(self.unchanged)} unchanged, {len(self.kept)} kept as they were"
+        line = f"{len(self.copied)} copied, {len(self.unchanged)} unchanged, {len(self.kept)} kept as they were"
+        return line + (f", {len(self.removed)} resume files of finished trainings removed" if self.removed else "")
 
 
-def kept_files(root: Path) -> list[Path]:
-    """The files under ``root`` that the archive keeps (sorted, relative to ``root``)."""
+def resume_files(train_dir: Path) -> list[Path]:
+    """The resume state of an unfinished BC training in ``train_dir`` (relative to it): its
+    ``checkpoint.pt`` and the best-scoring snapshot so far; none once ``run.json`` is beside it."""
+    from policies.training import best_snapshot
+
+    if train_dir.name != "train" or not (train_dir / CHECKPOINT).is_file() or (train_dir.parent / "run.json").is_file():
+        return []
+    files = [Path(CHECKPOINT)]
+    selection = train_dir / "selection.json"
+    if selection.is_file():
+        best = best_snapshot(json.loads(selection.read_text())["snapshots"])
+        if best is not None and (train_dir / SNAPSHOTS / Path(best["path"]).name).is_file():
+            files.append(Path(SNAPSHOTS) / Path(best["path"]).name)
+    return files
+
+
+def kept_files(root: Path, resume: bool = True) -> list[Path]:
+    """The files under ``root`` that the archive keeps (sorted, relative to ``root``); with
+    ``resume``, the resume files of unfinished trainings too (:func:`resume_files`)."""
     found = []
     for dirpath, dirnames, filenames in os.walk(root):
         dirnames[:] = sorted(d for d in dirnames if d not in SKIPPED_DIRS)
         for name in sorted(filenames):
             if any(fnmatch.fnmatch(name, pattern) for pattern in KEPT) and not name.startswith("."):
                 found.append((Path(dirpath) / name).relative_to(root))
-    return found
+        if resume:
+            found += [(Path(dirpath) / rel).relative_to(root) for rel in resume_files(Path(dirpath))]
+    return sorted(found)
+
+
+def _archived_resume_files(folder: Path) -> list[Path]:
+    """Every checkpoint and snapshot of a ``train/`` folder in the archive under ``folder``."""
+    if not folder.is_dir():
+        return []
+    return sorted([*folder.rglob(f"train/{CHECKPOINT}"), *folder.rglob(f"train/{SNAPSHOTS}/*.pt")])
 
 
 def _copy_atomic(src: Path, dst: Path) -> None:
@@ -108,8 +147,10 @@ def save(folders: list[Path], outputs: Path = OUTPUTS, archive: Path = ARCHIVE, 
         for rel in kept_files(folder):
             src = folder / rel
             size_mb = src.stat().st_size / 2**20
-            if size_mb > max_mb:
-                raise ValueError(f"{src} is {size_mb:.1f} MB, over --max-mb {max_mb:g}: not archived (nothing was)")
+            resume = rel.name == CHECKPOINT or rel.parent.name == SNAPSHOTS
+            limit, option = (RESUME_MAX_MB, "RESUME_MAX_MB") if resume else (max_mb, "--max-mb")
+            if size_mb > limit:
+                raise ValueError(f"{src} is {size_mb:.1f} MB, over {option} {limit:g}: not archived (nothing was)")
             plan.append((src, archive / prefix / rel, str(prefix / rel)))
     summary = Summary()
     for src, dst, name in plan:
@@ -118,6 +159,14 @@ def save(folders: list[Path], outputs: Path = OUTPUTS, archive: Path = ARCHIVE, 
             continue
         _copy_atomic(src, dst)
         summary.copied.append(name)
+    # resume state the plan no longer holds: a training that has finished, a snapshot no longer the best
+    planned = {dst for _, dst, _ in plan}
+    for folder in folders:
+        prefix = _relative_to_outputs(folder, outputs)
+        for stale in _archived_resume_files(archive / prefix):
+            if stale not in planned:
+                stale.unlink()
+                summary.removed.append(str(stale.relative_to(archive)))
     return summary
 
 

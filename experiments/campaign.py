@@ -29,11 +29,11 @@ What the runner adds to the scripts' own resume:
   start, wall seconds, exit code; each job's output goes to ``.../logs/<job>.log``.
 - **Stops** at the first job that fails, with its exit code.
 - **Fits the session** (``--until HH:MM``): a development machine can be replaced between sessions
-  with nothing outside git left, so a training that is killed at a session's end on a machine that
-  does not come back restarts from step 0. With ``--until``, a job starts only if its ``minutes``
+  with nothing outside git left but the archive. With ``--until``, a job starts only if its ``minutes``
   (its wall time with the cores to itself, as the file states it) end before the deadline, or if it
-  ``carries_over`` (its resumable state is archived: PPO's ``ppo.zip`` every checkpoint interval, so
-  a kill loses at most that interval, on any machine); a job with neither is not started. At the
+  ``carries_over`` (its resumable state is archived: PPO's ``ppo.zip`` every checkpoint interval, a
+  BC training's ``checkpoint.pt`` every ``train.checkpoint_every`` steps (``archive.py``), so a kill
+  loses at most that interval, on any machine); a job with neither is not started. At the
   deadline the running job is stopped (SIGTERM to its process group, SIGKILL 60 s later), what it
   finished is archived, and the runner exits 0.
 
@@ -41,6 +41,7 @@ Campaign file::
 
     archive: [outputs/competence, outputs/ppo]   # archive.py save after each job (optional)
     env: {OMP_NUM_THREADS: "1"}                  # for every job (optional)
+    carries_over: true                           # the jobs' default (optional; false unless given)
     jobs:
       - name: bc_camvla_seed1                     # unique; [A-Za-z0-9_.-]
         run: bc.py env=Lift policy=camvla "seeds=[0,1]" out_root=outputs/competence
@@ -73,7 +74,7 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 STATE = ROOT / "outputs" / "campaign"
 JOB_KEYS = {"name", "run", "done", "env", "minutes", "carries_over"}
-FILE_KEYS = {"archive", "env", "jobs"}
+FILE_KEYS = {"archive", "env", "jobs", "carries_over"}
 NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 #: seconds a job stopped at the deadline gets between SIGTERM and SIGKILL
 GRACE_S = 60.0
@@ -121,6 +122,9 @@ def load_campaign(path: Path, scripts: Path = ROOT / "experiments") -> Campaign:
     unknown = set(spec) - FILE_KEYS
     if unknown:
         raise ValueError(f"{path}: unknown keys {sorted(unknown)} (allowed: {sorted(FILE_KEYS)})")
+    default_carry = spec.get("carries_over", False)
+    if not isinstance(default_carry, bool):
+        raise ValueError(f"{path}: carries_over must be true or false, got {default_carry!r}")
     jobs, seen = [], set()
     for i, entry in enumerate(spec["jobs"]):
         where = f"{path}: job {i}"
@@ -148,7 +152,7 @@ def load_campaign(path: Path, scripts: Path = ROOT / "experiments") -> Campaign:
             isinstance(minutes, bool) or not isinstance(minutes, (int, float)) or not minutes > 0
         ):
             raise ValueError(f"{where} ({name}): minutes must be a positive number, got {minutes!r}")
-        carries_over = entry.get("carries_over", False)
+        carries_over = entry.get("carries_over", default_carry)
         if not isinstance(carries_over, bool):
             raise ValueError(f"{where} ({name}): carries_over must be true or false, got {carries_over!r}")
         jobs.append(

@@ -80,6 +80,7 @@ __all__ = [
     "POLICY_NAME",
     "TRAIN_CHECKPOINT_FORMAT",
     "TrainConfig",
+    "best_snapshot",
     "lr_schedule",
     "make_optimizer",
     "optimization_step",
@@ -475,6 +476,11 @@ def _write_selection(path: Path, history: list[dict[str, Any]], chosen: dict[str
     os.replace(tmp, path)
 
 
+def best_snapshot(history: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The snapshot a selection picks: the best score, the later step on a tie (None: no snapshots)."""
+    return max(history, key=lambda h: (float(h["score"]), h["step"])) if history else None
+
+
 def _read_selection(path: Path, up_to_step: int) -> list[dict[str, Any]]:
     """The scored snapshots of an interrupted run, up to the step it resumes from."""
     if not path.is_file():
@@ -755,10 +761,11 @@ def train(
     if main:
         final = ema.policy if ema else policy
         if history:  # the best snapshot by its score (the later on a tie) is the policy
-            chosen = max(history, key=lambda h: (float(h["score"]), h["step"]))
+            chosen = best_snapshot(history)
             final.save(out_dir / LAST_POLICY_NAME)
             tmp = out_dir / f".{POLICY_NAME}.tmp"
-            shutil.copyfile(chosen["path"], tmp)
+            # by name in this out_dir: a run resumed from the archive may live under another root
+            shutil.copyfile(out_dir / "snapshots" / Path(chosen["path"]).name, tmp)
             os.replace(tmp, out_dir / POLICY_NAME)
             _write_selection(selection_path, history, chosen)
             logger.info("selected the snapshot of step %d (score %.4g)", chosen["step"], float(chosen["score"]))

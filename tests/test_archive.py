@@ -1,3 +1,4 @@
+import json
 import sys
 from pathlib import Path
 
@@ -111,3 +112,65 @@ def test_command_line_round_trip(tmp_path):
     assert len(archive.main(["save", str(outputs / "ppo"), *common]).copied) == 4
     fresh = ["--outputs", str(tmp_path / "fresh"), "--archive", str(store)]
     assert len(archive.main(["restore", *fresh]).copied) == 4
+
+
+def _unfinished_training(outputs: Path) -> Path:
+    """A seed whose training was interrupted after two scored snapshots (the first one the better)."""
+    seed = outputs / "competence" / "Stack_Panda" / "camvla" / "seed0"
+    train = seed / "train"
+    (train / "snapshots").mkdir(parents=True)
+    (train / "checkpoint.pt").write_bytes(b"step 4000")
+    for step in (2000, 4000):
+        (train / "snapshots" / f"step_{step:06d}.pt").write_bytes(f"weights {step}".encode())
+    history = [
+        {"step": 2000, "path": "/elsewhere/snapshots/step_002000.pt", "score": 0.5},
+        {"step": 4000, "path": "/elsewhere/snapshots/step_004000.pt", "score": 0.25},
+    ]
+    (train / "selection.json").write_text(json.dumps({"snapshots": history, "chosen": None}))
+    return seed
+
+
+def test_an_unfinished_training_carries_its_checkpoint_and_best_snapshot_until_it_finishes(tmp_path):
+    outputs, store = tmp_path / "outputs", tmp_path / "runs"
+    seed = _unfinished_training(outputs)
+    resume = {
+        "competence/Stack_Panda/camvla/seed0/train/checkpoint.pt",
+        "competence/Stack_Panda/camvla/seed0/train/snapshots/step_002000.pt",  # the best so far, not the last
+    }
+    summary = archive.save([outputs / "competence"], outputs, store)
+    assert set(summary.copied) == resume | {"competence/Stack_Panda/camvla/seed0/train/selection.json"}
+    fresh = tmp_path / "fresh"
+    assert set(archive.restore(fresh, store).copied) == set(summary.copied)
+    assert (fresh / "competence/Stack_Panda/camvla/seed0/train/checkpoint.pt").read_bytes() == b"step 4000"
+
+    # a later snapshot becomes the best: the archive swaps them
+    (seed / "train" / "snapshots" / "step_006000.pt").write_bytes(b"weights 6000")
+    selection = json.loads((seed / "train" / "selection.json").read_text())
+    selection["snapshots"].append({"step": 6000, "path": "/x/step_006000.pt", "score": 0.75})
+    (seed / "train" / "selection.json").write_text(json.dumps(selection))
+    again = archive.save([outputs / "competence"], outputs, store)
+    assert "competence/Stack_Panda/camvla/seed0/train/snapshots/step_006000.pt" in again.copied
+    assert again.removed == ["competence/Stack_Panda/camvla/seed0/train/snapshots/step_002000.pt"]
+
+    # once the run has its run.json, its resume state leaves the archive; its results stay
+    (seed / "run.json").write_text("{}")
+    (seed / "train" / "policy.pt").write_bytes(b"weights 6000")
+    done = archive.save([outputs / "competence"], outputs, store)
+    assert sorted(done.removed) == [
+        "competence/Stack_Panda/camvla/seed0/train/checkpoint.pt",
+        "competence/Stack_Panda/camvla/seed0/train/snapshots/step_006000.pt",
+    ]
+    assert {str(p) for p in archive.kept_files(store)} == {
+        "competence/Stack_Panda/camvla/seed0/run.json",
+        "competence/Stack_Panda/camvla/seed0/train/policy.pt",
+        "competence/Stack_Panda/camvla/seed0/train/selection.json",
+    }
+
+
+def test_a_resume_file_over_its_limit_is_refused_by_name(tmp_path, monkeypatch):
+    outputs, store = tmp_path / "outputs", tmp_path / "runs"
+    _unfinished_training(outputs)
+    monkeypatch.setattr(archive, "RESUME_MAX_MB", 1e-6)
+    with pytest.raises(ValueError, match=r"checkpoint\.pt is 0\.0 MB, over RESUME_MAX_MB 1e-06"):
+        archive.save([outputs / "competence"], outputs, store)
+    assert not store.exists()

@@ -95,6 +95,7 @@ def test_a_job_that_exits_0_without_its_done_file_stops_the_queue(root: Path):
         ([{"name": "a", "run": "job.py", "minutes": 0}], {}, "minutes must be a positive number, got 0"),
         ([{"name": "a", "run": "job.py", "minutes": "2h"}], {}, "minutes must be a positive number, got '2h'"),
         ([{"name": "a", "run": "job.py", "carries_over": "yes"}], {}, "carries_over must be true or false"),
+        ([{"name": "a", "run": "job.py"}], {"carries_over": 1}, "carries_over must be true or false, got 1"),
     ],
 )
 def test_a_bad_campaign_file_names_the_bad_value(root: Path, jobs, extra, message):
@@ -254,3 +255,12 @@ def test_the_shipped_campaigns_parse():
     for path in files:
         plan = campaign.load_campaign(path)
         assert plan.jobs and all(job.done for job in plan.jobs), path
+
+
+def test_the_file_sets_the_jobs_carries_over_default_and_a_job_overrides_it(root: Path):
+    jobs = [{"name": "a", "run": "job.py"}, {"name": "b", "run": "job.py", "carries_over": False}]
+    plan = campaign.load_campaign(_file(root, jobs, carries_over=True), scripts=root / "experiments")
+    assert [job.carries_over for job in plan.jobs] == [True, False]
+    assert plan.jobs[0].fits(0.0) and not plan.jobs[1].fits(0.0)
+    plain = campaign.load_campaign(_file(root, jobs[:1]), scripts=root / "experiments")
+    assert plain.jobs[0].carries_over is False

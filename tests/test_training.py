@@ -338,3 +338,32 @@ def test_ema_and_rollout_selection_pick_the_best_snapshot(tmp_path):
     assert not torch.equal(last.trunk[0].weight, policy.trunk[0].weight)
     selection = json.loads((tmp_path / "selection.json").read_text())
     assert selection["chosen"]["step"] == 4 and len(selection["snapshots"]) == 2
+
+
+def test_a_run_resumed_in_another_folder_picks_its_snapshot_by_name(tmp_path):
+    """The archive carries an unfinished training to a new machine: selection.json's snapshot paths
+    name the old folder, and the final choice reads the snapshot of that name in the new one."""
+    import shutil
+
+    torch.manual_seed(0)
+    cfg = dict(steps=4, batch_size=8, warmup_steps=1, lr=1e-3, select_every=4, checkpoint_every=4, log_every=4)
+    first, moved = tmp_path / "first", tmp_path / "moved"
+
+    def selector(step, path):
+        return {"score": 1.0 if step == 4 else 0.5}
+
+    train(
+        CamVLALite(PolicyConfig.camvla(**TINY)),
+        SyntheticDemos(32),
+        TrainConfig(**cfg, out_dir=first),
+        selector=selector,
+    )
+    shutil.copytree(first, moved)
+    shutil.rmtree(first)
+    (moved / POLICY_NAME).unlink()
+    resumed = TrainConfig(**{**cfg, "steps": 8}, out_dir=moved)
+    metrics = train(
+        CamVLALite(PolicyConfig.camvla(**TINY)), SyntheticDemos(32), resumed, resume=True, selector=selector
+    )
+    assert metrics["selected_step"] == 4
+    assert (moved / POLICY_NAME).read_bytes() == (moved / "snapshots" / "step_000004.pt").read_bytes()

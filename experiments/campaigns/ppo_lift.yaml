@@ -4,9 +4,11 @@
 # a CamVLA BC seed ~2.2 h, a baseline seed ~1.7 h, a PPO seed ~2 h of training + evaluations.
 #   python experiments/campaign.py experiments/campaigns/ppo_lift.yaml [--status]
 # then: python experiments/report.py --bc outputs/competence --competence outputs/competence --out reports
-# minutes: a BC job's wall time with the 2 cores to itself; carries_over: PPO's ppo.zip is archived, so
-# a PPO job may start late in a session and resume on any machine (campaign.py --until HH:MM).
+# minutes: a BC job's wall time with the 2 cores to itself; carries_over (every job): PPO's ppo.zip and
+# an unfinished BC training's checkpoint are archived, so a job may start late in a session and
+# resume on any machine (campaign.py --until HH:MM).
 archive: [outputs/competence, outputs/ppo, outputs/ppo_recipe]
+carries_over: true
 jobs:
   - name: bc_camvla_seed0
     run: bc.py env=Lift policy=camvla "seeds=[0]" eval.episodes=20 out_root=outputs/competence eval.progress=false
@@ -18,7 +20,6 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed0/eval_after/results.json
-    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_camvla_seed1
     run: bc.py env=Lift policy=camvla "seeds=[0,1]" eval.episodes=20 out_root=outputs/competence eval.progress=false
@@ -30,7 +31,6 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed1/eval_after/results.json
-    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_camvla_seed2
     run: bc.py env=Lift policy=camvla "seeds=[0,1,2]" eval.episodes=20 out_root=outputs/competence eval.progress=false
@@ -42,7 +42,6 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed2/eval_after/results.json
-    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_baseline_seed0
     run: bc.py env=Lift policy=baseline "seeds=[0]" eval.episodes=20 out_root=outputs/competence eval.progress=false
@@ -59,7 +58,6 @@ jobs:
       name=heldout30_camera_residual_hardviews resume=true out_root=outputs/ppo_recipe eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo_recipe/Lift_Panda/heldout30_camera_residual_hardviews/seed2/eval_select/after/results.json
-    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   - name: heldout30_camera_noimage_seed2
     run: >-
@@ -68,7 +66,6 @@ jobs:
       ppo.residual_image_features=false name=heldout30_camera_residual_noimage_hardviews resume=true
       out_root=outputs/ppo_recipe eval.workers=2 ppo.progress_bar=false eval.progress=false
     done: outputs/ppo_recipe/Lift_Panda/heldout30_camera_residual_noimage_hardviews/seed2/eval_select/after/results.json
-    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   # The held-out views showed no difference between the two residuals (229 vs 232 of 240, p = 0.55):
   # the base frame takes the image residual, as the camera seeds did. Its seed 0 goes first: it needs
@@ -79,7 +76,6 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed0/eval_after/results.json
-    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_baseline_seed1
     run: bc.py env=Lift policy=baseline "seeds=[0,1]" eval.episodes=20 out_root=outputs/competence eval.progress=false
@@ -95,7 +91,6 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed1/eval_after/results.json
-    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   - name: ppo_base_seed2
     run: >-
@@ -103,7 +98,6 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed2/eval_after/results.json
-    carries_over: true
     env: {OMP_NUM_THREADS: "1"}
   - name: ppo_scratch_base_seed0
     run: >-
@@ -111,5 +105,4 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_scratch_hardviews/seed0/eval_after/results.json
-    carries_over: true
     env: {OMP_NUM_THREADS: "1"}

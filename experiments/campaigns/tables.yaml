@@ -4,11 +4,12 @@
 # canonical view), then the single-task image policies seed by seed, then density, feature source and
 # pose on Lift. The pages: python experiments/report.py --bc outputs/competence --out reports
 #   python experiments/campaign.py experiments/campaigns/tables.yaml [--status]
-# minutes: a job's wall time with the 2 cores to itself (fp32), estimated from the Lift runs; with
-# --until HH:MM a session starts only the jobs that end before it (a BC training killed at a session's
-# end restarts from step 0 when the machine does not come back). The multi-task jobs (~300 min) fit no
-# 3-hour session until BC trainings carry over between machines.
+# minutes: a job's wall time with the 2 cores to itself (fp32), estimated from the Lift runs. Every job
+# carries over: an unfinished BC training's checkpoint and best snapshot are archived (archive.py),
+# so with --until HH:MM a job stopped at a session's end resumes at its last checkpoint
+# (train.checkpoint_every) on any machine, and the multi-task jobs (~300 min) span sessions.
 archive: [outputs/competence]
+carries_over: true
 jobs:
   - name: state_Lift
     run: >-
