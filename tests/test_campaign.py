@@ -264,3 +264,10 @@ def test_the_file_sets_the_jobs_carries_over_default_and_a_job_overrides_it(root
     assert plan.jobs[0].fits(0.0) and not plan.jobs[1].fits(0.0)
     plain = campaign.load_campaign(_file(root, jobs[:1]), scripts=root / "experiments")
     assert plain.jobs[0].carries_over is False
+
+
+@pytest.mark.parametrize("path", sorted((Path(campaign.ROOT) / "experiments" / "campaigns").glob("*.yaml")), ids=str)
+def test_every_campaign_file_of_the_repository_loads(path: Path):
+    """A typo in a plan of many hours would otherwise surface only when a session starts it."""
+    plan = campaign.load_campaign(path)
+    assert plan.jobs and all(job.done for job in plan.jobs)
