@@ -8,6 +8,7 @@
 #   python experiments/campaign.py experiments/campaigns/diag_nut.yaml --until HH:MM
 # done = train/policy.pt: written after the selection rollouts, which are what these jobs measure
 archive: [outputs/diag_nut]
+carries_over: true  # an unfinished training's checkpoint is archived (archive.py)
 jobs:
   - name: state_noise0.1
     run: >-
@@ -84,4 +85,16 @@ jobs:
       policy.action_head=flow name=state_objmatrix50k_n300_flow train.steps=50000 train.select_every=50000
       "eval.views=[0]" eval.episodes=20 eval.progress=false out_root=outputs/diag_nut
     done: outputs/diag_nut/NutAssemblySquare_Panda/state_objmatrix50k_n300_flow/train/policy.pt
+    minutes: 30
+  - name: state_wide50k_ema_seed1
+    # tables.yaml's 3-seed state bound on the wide recipe scores 87.2% / 76.9% (seeds 0 / 1) on the
+    # selection rollouts at 50k steps and 15.4% / 71.8% at 25k: the weights swing from snapshot to
+    # snapshot. An EMA of the weights (decay 0.999, Diffusion Policy's practice) on seed 1, the weaker
+    # seed, paired with its 30/39 on the same 39 placements
+    run: >-
+      bc.py env=NutAssemblySquare policy=state policy.object_rotation=matrix data.n_demos=300
+      "policy.hidden=[512,512]" "policy.head_hidden=[512]" train.steps=50000 train.select_every=25000
+      train.ema=0.999 seed=1 name=state_wide50k_ema_seed1 "eval.views=[0]" eval.episodes=20
+      eval.progress=false out_root=outputs/diag_nut
+    done: outputs/diag_nut/NutAssemblySquare_Panda/state_wide50k_ema_seed1/train/policy.pt
     minutes: 30
