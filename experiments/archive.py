@@ -44,6 +44,10 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from policies.training import CHECKPOINT_NAME as CHECKPOINT
+from policies.training import SNAPSHOT_DIR as SNAPSHOTS
+from policies.training import best_snapshot
+
 log = logging.getLogger("archive")
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -58,7 +62,6 @@ SKIPPED_DIRS = ("tb", "videos", ".hydra")
 MAX_MB = 16.0
 #: the largest resume file (checkpoint.pt, a snapshot) of an unfinished BC training (CamVLA-lite: ~19 MB)
 RESUME_MAX_MB = 32.0
-CHECKPOINT, SNAPSHOTS = "checkpoint.pt", "snapshots"
 
 
 @dataclass
@@ -78,8 +81,6 @@ class Summary:
 def resume_files(train_dir: Path) -> list[Path]:
     """The resume state of an unfinished BC training in ``train_dir`` (relative to it): its
     ``checkpoint.pt`` and the best-scoring snapshot so far; none once ``run.json`` is beside it."""
-    from policies.training import best_snapshot
-
     if train_dir.name != "train" or not (train_dir / CHECKPOINT).is_file() or (train_dir.parent / "run.json").is_file():
         return []
     files = [Path(CHECKPOINT)]
@@ -91,17 +92,16 @@ def resume_files(train_dir: Path) -> list[Path]:
     return files
 
 
-def kept_files(root: Path, resume: bool = True) -> list[Path]:
-    """The files under ``root`` that the archive keeps (sorted, relative to ``root``); with
-    ``resume``, the resume files of unfinished trainings too (:func:`resume_files`)."""
+def kept_files(root: Path) -> list[Path]:
+    """The files under ``root`` that the archive keeps (sorted, relative to ``root``), the resume
+    files of unfinished trainings included (:func:`resume_files`)."""
     found = []
     for dirpath, dirnames, filenames in os.walk(root):
         dirnames[:] = sorted(d for d in dirnames if d not in SKIPPED_DIRS)
         for name in sorted(filenames):
             if any(fnmatch.fnmatch(name, pattern) for pattern in KEPT) and not name.startswith("."):
                 found.append((Path(dirpath) / name).relative_to(root))
-        if resume:
-            found += [(Path(dirpath) / rel).relative_to(root) for rel in resume_files(Path(dirpath))]
+        found += [(Path(dirpath) / rel).relative_to(root) for rel in resume_files(Path(dirpath))]
     return sorted(found)
 
 

@@ -313,7 +313,7 @@ def _seeds_of(r: dict | None) -> list[dict]:
 
 def _state_recipe(r: dict) -> str:
     """What a state-bound run trained on, from its run.json config: demos (and their noise), steps,
-    widths and the object rotation input, e.g. ``300 demos, 50,000 steps, 512x2 / 512, matrix``."""
+    widths and the object rotation input, e.g. ``300 demos, 50,000 steps, 512x512 / 512, object rotation matrix``."""
     config = r.get("_config")
     if config is None:
         return "recipe not recorded"

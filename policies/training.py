@@ -78,6 +78,7 @@ from policies.precision import PRECISIONS, autocast, keep_freed_memory, resolve_
 __all__ = [
     "CHECKPOINT_NAME",
     "POLICY_NAME",
+    "SNAPSHOT_DIR",
     "TRAIN_CHECKPOINT_FORMAT",
     "TrainConfig",
     "best_snapshot",
@@ -91,6 +92,8 @@ logger = logging.getLogger(__name__)
 
 CHECKPOINT_NAME = "checkpoint.pt"
 POLICY_NAME = "policy.pt"
+#: The folder (inside out_dir) of the snapshots a selector scores.
+SNAPSHOT_DIR = "snapshots"
 #: The weights at the last step when a selector picked another snapshot as policy.pt.
 LAST_POLICY_NAME = "policy_last.pt"
 #: Scores of the snapshots a selector rated, and the one chosen.
@@ -743,7 +746,7 @@ def train(
                     _barrier(device)  # nobody goes on (and may read it) before the file is complete
             if selector is not None and ((cfg.select_every and step % cfg.select_every == 0) or step == cfg.steps):
                 if main:
-                    snapshot = (ema.policy if ema else policy).save(out_dir / "snapshots" / f"step_{step:06d}.pt")
+                    snapshot = (ema.policy if ema else policy).save(out_dir / SNAPSHOT_DIR / f"step_{step:06d}.pt")
                     with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
                         result = dict(selector(step, snapshot))
                     history.append({"step": step, "path": str(snapshot), **result})
@@ -765,7 +768,7 @@ def train(
             final.save(out_dir / LAST_POLICY_NAME)
             tmp = out_dir / f".{POLICY_NAME}.tmp"
             # by name in this out_dir: a run resumed from the archive may live under another root
-            shutil.copyfile(out_dir / "snapshots" / Path(chosen["path"]).name, tmp)
+            shutil.copyfile(out_dir / SNAPSHOT_DIR / Path(chosen["path"]).name, tmp)
             os.replace(tmp, out_dir / POLICY_NAME)
             _write_selection(selection_path, history, chosen)
             logger.info("selected the snapshot of step %d (score %.4g)", chosen["step"], float(chosen["score"]))
