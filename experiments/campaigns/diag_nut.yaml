@@ -98,3 +98,6 @@ jobs:
       eval.progress=false out_root=outputs/diag_nut
     done: outputs/diag_nut/NutAssemblySquare_Panda/state_wide50k_ema_seed1/train/policy.pt
     minutes: 30
+# state_wide50k_3seeds (in outputs/diag_nut, not a job here): tables.yaml's first 3-seed state bound,
+# the wide recipe at 50k steps (87.3% +- 3.8 on 100 test rollouts per seed), moved here when tables.yaml
+# took the 100k-step recipe so that Table 1 reads one state run per task

@@ -123,15 +123,18 @@ jobs:
     minutes: 130
   # NutAssemblySquare's state bound on its own recipe (docs/competence.md, NutAssemblySquare): the
   # stock one (5k steps, 100 demos) scored 5.1% on the selection rollouts; 300 demos, the object
-  # quaternions as rotation matrices, a 512-wide net and 50k steps scored 94.9% (37/39, diag_nut's
-  # state_objmatrix100k_n300_wide at its 50k snapshot). Its image policies after the other tasks' seeds.
+  # quaternions as rotation matrices and a 512-wide net scored 87.3% +- 3.8 over 3 seeds at 50k steps
+  # (below the 90% gate; moved to outputs/diag_nut/.../state_wide50k_3seeds). Its validation loss was
+  # still falling: 0.014 at 50k, 0.0106 at 100k in the single 100k-step training (diag_nut's
+  # state_objmatrix100k_n300_wide), so 100k steps, snapshots at 50k and 100k. Its image policies
+  # after the other tasks' seeds.
   - name: state_NutAssemblySquare
     run: >-
       bc.py env=NutAssemblySquare policy=state policy.object_rotation=matrix data.n_demos=300
-      "policy.hidden=[512,512]" "policy.head_hidden=[512]" train.steps=50000 train.select_every=25000
+      "policy.hidden=[512,512]" "policy.head_hidden=[512]" train.steps=100000 train.select_every=50000
       "eval.views=[0]" eval.episodes=100 "seeds=[0,1,2]" eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/state-custom_views/seed2/run.json
-    minutes: 120  # per seed ~11 min of training, two 39-rollout selections and 100 test rollouts
+    minutes: 150  # per seed ~20 min of training, two 39-rollout selections and 100 test rollouts
   - name: camvla_NutAssemblySquare_seed0
     run: >-
       bc.py env=NutAssemblySquare policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
