@@ -134,7 +134,7 @@ jobs:
       "policy.hidden=[512,512]" "policy.head_hidden=[512]" train.steps=100000 train.select_every=50000
       "eval.views=[0]" eval.episodes=100 "seeds=[0,1,2]" eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/state-custom_views/seed2/run.json
-    minutes: 150  # per seed ~20 min of training, two 39-rollout selections and 100 test rollouts
+    minutes: 90  # measured 92 min beside another job: per seed 23-25 min of training with two 39-rollout selections, 6-7 min of 100 test rollouts
   - name: camvla_NutAssemblySquare_seed0
     run: >-
       bc.py env=NutAssemblySquare policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
