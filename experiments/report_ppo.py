@@ -10,6 +10,8 @@ writes ``ppo.md`` with
   pooled over seeds and a paired t over seeds);
 - ``ppo_<group>_success.png``: deterministic success vs env steps on training views and on unseen
   views, mean over seeds with a 95% band (t over seeds; Wilson for one seed), every run on one figure;
+- ``ppo_<group>_views.png``: the test grid's failure rate per azimuth before and after PPO, pooled over
+  seeds, one panel per run: where fine-tuning removes failures and where it adds them;
 - ``ppo_<group>_diagnostics.png``: the critic's explained variance (on each fresh rollout, before it
   is fitted), the approximate KL and the clip fraction per update.
 
@@ -480,6 +482,44 @@ def plot_success(runs: dict[str, list[dict]], path: Path) -> Path:
     return ablations.figure(path, 2, draw, "PPO fine-tuning: deterministic success vs env steps (mean, 95% band)")
 
 
+def view_failures(entries: list[dict], stage: str) -> tuple[list[float], list[float], set[float]]:
+    """The azimuths of ``stage``'s evaluation (``"before"`` / ``"after"``), the failure rate (%) at each
+    pooled over ``entries`` (seeds), and the training (seen) azimuths."""
+    counts: dict[float, list[int]] = defaultdict(lambda: [0, 0])
+    seen = set()
+    for e in entries:
+        for row in e[stage]["per_view"]:
+            az = float(row["azimuth_deg"])
+            counts[az][0] += int(row["episodes"]) - int(row["successes"])
+            counts[az][1] += int(row["episodes"])
+            if row["seen"]:
+                seen.add(az)
+    azimuths = sorted(counts)
+    return azimuths, [100 * counts[a][0] / counts[a][1] for a in azimuths], seen
+
+
+def plot_views(runs: dict[str, list[dict]], path: Path) -> Path | None:
+    """Failure rate per azimuth on the test grid, BC (before) and after PPO, pooled over seeds."""
+    shown = {name: [e for e in entries if e["before"] and e["after"]] for name, entries in runs.items()}
+    shown = {name: entries for name, entries in shown.items() if entries}
+    if not shown:
+        return None
+
+    def draw(axes):
+        for ax, (name, entries) in zip(axes, shown.items(), strict=True):
+            for stage, style, label in (("before", "s--", "BC (before)"), ("after", "o-", "after PPO")):
+                azimuths, rates, seen = view_failures(entries, stage)
+                ax.plot(azimuths, rates, style, ms=3.5, label=label)
+            for a in seen:
+                ax.axvline(a, color="0.6", lw=0.6, zorder=0)
+            ax.set_title(f"{name} (seeds: {len(entries)})", fontsize=10)
+            ax.set_xlabel("camera azimuth (deg); grey lines: training views")
+            ax.set_ylabel("failures (%), test grid")
+
+    title = "Where PPO removes and adds failures: the test grid per view, pooled over seeds"
+    return ablations.figure(path, len(shown), draw, title, width=5.5)
+
+
 def plot_diagnostics(runs: dict[str, list[dict]], path: Path) -> Path:
     keys = (
         ("ev_rollout", "explained variance (fresh rollout)"),
@@ -547,7 +587,11 @@ def page(root: Path, out: Path, recipe_root: Path | None = None) -> str | None:
             lines += ["### Failure modes", "", failures, ""]
         success = plot_success(runs, out / f"ppo_{group}_success.png")
         diagnostics = plot_diagnostics(runs, out / f"ppo_{group}_diagnostics.png")
-        lines += [f"![success]({success.name})", "", f"![diagnostics]({diagnostics.name})", ""]
+        lines += [f"![success]({success.name})", ""]
+        views = plot_views(runs, out / f"ppo_{group}_views.png")
+        if views:
+            lines += [f"![failures per view]({views.name})", ""]
+        lines += [f"![diagnostics]({diagnostics.name})", ""]
     for group, runs in recipes.items():
         table = recipe_table(runs)
         if table:

@@ -91,8 +91,15 @@ def test_ppo_page_from_fake_runs(tmp_path):
     assert "- camera_residual: seen McNemar" in page and "t over seeds +37.5 points" in page
     # the frames' gains, over the seeds both have (seed 0: +25 points each)
     assert "| camera_residual | base_residual | 1,024 | seen | 1 | +25.0 | +25.0 | n/a | n/a |" in page
-    for png in ("ppo_Lift_Panda_success.png", "ppo_Lift_Panda_diagnostics.png"):
+    for png in ("ppo_Lift_Panda_success.png", "ppo_Lift_Panda_diagnostics.png", "ppo_Lift_Panda_views.png"):
         assert (tmp_path / png).stat().st_size > 5000
+    assert "![failures per view](ppo_Lift_Panda_views.png)" in page
+    # per view (15 deg grid, training views every 45), pooled over the 2 seeds: before 2 + 2 of 8 fail;
+    # after 1 (seed 0: 3 of 4) + 0 (seed 1)
+    camera = report_ppo.load_runs(tmp_path / "ppo")["Lift_Panda"]["camera_residual"]
+    azimuths, before, seen = report_ppo.view_failures(camera, "before")
+    assert len(azimuths) == 13 and set(before) == {50.0} and len(seen) == 5 and seen < set(azimuths)
+    assert set(report_ppo.view_failures(camera, "after")[1]) == {12.5}
 
 
 def test_ppo_page_keeps_each_budget_of_an_extended_run_apart(tmp_path):
