@@ -700,6 +700,33 @@ def train(
     last_valid: dict[str, float] = {}
     selection_path = out_dir / SELECTION_NAME
     history = _read_selection(selection_path, step) if (resume and selector is not None and main) else []
+
+    def is_select_step(step: int) -> bool:
+        return bool(cfg.select_every and step % cfg.select_every == 0) or step == cfg.steps
+
+    def select(step: int) -> None:
+        """Snapshot the policy at ``step``, score it with ``selector`` and record the score."""
+        if main:
+            snapshot = (ema.policy if ema else policy).save(out_dir / SNAPSHOT_DIR / f"step_{step:06d}.pt")
+            with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+                result = dict(selector(step, snapshot))
+            history.append({"step": step, "path": str(snapshot), **result})
+            _write_selection(selection_path, history, None)
+            writer.add_scalar("select/score", float(result["score"]), step)
+            logger.info("step %d: selection score %.4g", step, float(result["score"]))
+        if ranks.distributed:
+            _barrier(device)
+
+    # The checkpoint of a selection step is written before its selection runs: a run stopped in between
+    # resumes with that step unscored, so it is scored now (the restored weights are the snapshot's).
+    if resume and selector is not None and step > 0 and is_select_step(step):
+        missing = [main and not any(h["step"] == step for h in history)]  # history is rank 0's
+        if ranks.distributed:
+            dist.broadcast_object_list(missing, src=0)
+        if missing[0]:
+            if main:
+                logger.info("step %d was checkpointed but not scored: scoring it before training on", step)
+            select(step)
     batches = iter(loader)
     bar = progress(cfg.steps, "train", unit="step", initial=step, enabled=main)
     try:
@@ -744,17 +771,8 @@ def train(
                     logger.info("checkpoint at step %d: %s", step, ckpt_path)
                 if ranks.distributed:
                     _barrier(device)  # nobody goes on (and may read it) before the file is complete
-            if selector is not None and ((cfg.select_every and step % cfg.select_every == 0) or step == cfg.steps):
-                if main:
-                    snapshot = (ema.policy if ema else policy).save(out_dir / SNAPSHOT_DIR / f"step_{step:06d}.pt")
-                    with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
-                        result = dict(selector(step, snapshot))
-                    history.append({"step": step, "path": str(snapshot), **result})
-                    _write_selection(selection_path, history, None)
-                    writer.add_scalar("select/score", float(result["score"]), step)
-                    logger.info("step %d: selection score %.4g", step, float(result["score"]))
-                if ranks.distributed:
-                    _barrier(device)
+            if selector is not None and is_select_step(step):
+                select(step)
     finally:
         bar.close()
         if writer is not None:

@@ -340,6 +340,45 @@ def test_ema_and_rollout_selection_pick_the_best_snapshot(tmp_path):
     assert selection["chosen"]["step"] == 4 and len(selection["snapshots"]) == 2
 
 
+def test_a_run_stopped_between_checkpoint_and_selection_scores_that_step_on_resume(tmp_path):
+    """The step-4 checkpoint is written, then the run is killed while step 4 is scored: the resumed
+    run scores step 4 from the restored weights before training on, so its best snapshot is not lost."""
+    import json
+
+    torch.manual_seed(0)
+    cfg = TrainConfig(
+        steps=8,
+        batch_size=8,
+        warmup_steps=1,
+        lr=1e-3,
+        select_every=4,
+        checkpoint_every=4,
+        log_every=4,
+        out_dir=tmp_path,
+    )
+
+    def killed(step, path):
+        raise RuntimeError("simulated kill during the selection")
+
+    with pytest.raises(RuntimeError, match="simulated kill"):
+        train(CamVLALite(PolicyConfig.camvla(**TINY)), SyntheticDemos(32), cfg, selector=killed)
+    assert torch.load(tmp_path / CHECKPOINT_NAME, weights_only=True)["step"] == 4
+    assert not (tmp_path / "selection.json").exists()
+    checkpointed = torch.load(tmp_path / CHECKPOINT_NAME, weights_only=True)["model"]
+
+    scored = []
+
+    def selector(step, path):
+        scored.append((step, CamVLALite.load(path)))
+        return {"score": 1.0 if step == 4 else 0.5}
+
+    metrics = train(CamVLALite(PolicyConfig.camvla(**TINY)), SyntheticDemos(32), cfg, resume=True, selector=selector)
+    assert [s for s, _ in scored] == [4, 8] and metrics["selected_step"] == 4
+    for k, v in scored[0][1].state_dict().items():  # step 4's snapshot holds the checkpoint's weights
+        assert torch.equal(v, checkpointed[k]), k
+    assert [h["step"] for h in json.loads((tmp_path / "selection.json").read_text())["snapshots"]] == [4, 8]
+
+
 def test_a_run_resumed_in_another_folder_picks_its_snapshot_by_name(tmp_path):
     """The archive carries an unfinished training to a new machine: selection.json's snapshot paths
     name the old folder, and the final choice reads the snapshot of that name in the new one."""
