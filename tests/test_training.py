@@ -362,9 +362,10 @@ def test_a_run_stopped_between_checkpoint_and_selection_scores_that_step_on_resu
 
     with pytest.raises(RuntimeError, match="simulated kill"):
         train(CamVLALite(PolicyConfig.camvla(**TINY)), SyntheticDemos(32), cfg, selector=killed)
-    assert torch.load(tmp_path / CHECKPOINT_NAME, weights_only=True)["step"] == 4
+    checkpoint = torch.load(tmp_path / CHECKPOINT_NAME, weights_only=True)
+    assert checkpoint["step"] == 4
     assert not (tmp_path / "selection.json").exists()
-    checkpointed = torch.load(tmp_path / CHECKPOINT_NAME, weights_only=True)["model"]
+    checkpointed = checkpoint["model"]
 
     scored = []
 
