@@ -187,7 +187,7 @@ def main(argv=None) -> dict:
 
     import torch
 
-    from policies.precision import cpu_has_amx, is_glibc, resolve_precision
+    from policies.precision import cpu_has_bf16_units, is_glibc, resolve_precision
 
     chosen = resolve_precision("auto", torch.device("cpu"))
     keeps = is_glibc()  # training calls keep_freed_memory() on a CPU; it takes effect on glibc only
@@ -205,7 +205,7 @@ def main(argv=None) -> dict:
     med = {k: statistics.median(v) for k, v in train.items()}
     med_roll = {k: statistics.median(v) for k, v in rollout.items()}
     result = {
-        "cpu_has_amx": cpu_has_amx(),
+        "cpu_has_bf16_units": cpu_has_bf16_units(),
         "torch_threads": torch.get_num_threads(),
         "chosen_precision": chosen,
         "variant": args.variant,
@@ -220,7 +220,8 @@ def main(argv=None) -> dict:
         "rollout_ratio": med_roll[chosen] / med_roll["fp32"],
         "loss_agreement": loss_agreement(chosen, args) if chosen != "fp32" else None,
     }
-    print(f"CPU AMX: {result['cpu_has_amx']}, {result['torch_threads']} torch threads; chosen precision: {chosen}")
+    units, threads = result["cpu_has_bf16_units"], result["torch_threads"]
+    print(f"CPU bf16 units (AMX or AVX512-BF16): {units}, {threads} torch threads; chosen precision: {chosen}")
     print(
         f"training ({args.variant}, {args.size} px, batch {args.batch_size}): "
         + ", ".join(f"{k} {v:.0f} samples/s" for k, v in med.items())

@@ -2,11 +2,17 @@
 
 ``precision="auto"`` (the default of :class:`policies.training.TrainConfig`) resolves to
 
-- ``"bf16"`` on a CPU with AMX (Intel Sapphire Rapids and later: ``torch.cpu._is_amx_tile_supported``)
-  or on a CUDA device that supports bf16: the forward pass runs under
+- ``"bf16"`` on a CPU with bf16 matrix instructions -- AMX tiles (Intel Sapphire Rapids and later) or
+  AVX512-BF16 (Intel Cooper Lake, AMD Zen 4 and later) -- or on a CUDA device that supports bf16: the
+  forward pass runs under
   ``torch.autocast(device, dtype=torch.bfloat16)``; parameters, optimizer state, gradients and the
   losses stay float32 (the policy casts its head outputs to float32 before any loss);
-- ``"fp32"`` everywhere else: on a CPU without AMX, bf16 is emulated and slower than fp32.
+- ``"fp32"`` everywhere else: on a CPU without either, oneDNN emulates bf16 and it is slower than fp32.
+
+Measured with ``benchmarks/train_throughput.py``'s training step (CamVLA-lite, 84 px, batch 64):
+on 2 Xeon cores with AMX, fp32 175 ms -> bf16 95 ms per step; on an AMD EPYC with AVX512-BF16 and no
+AMX (1 thread, beside two trainings), fp32 84-96 -> bf16 146-200 samples/s, with the same loss to
+2e-5 relative. Before AVX512-BF16 counted, that EPYC trained in fp32 at half the speed.
 
 Measured and not used (``benchmarks/train_throughput.py``, CamVLA-lite at 84 px, batch 64, 2 cores
 with AMX): channels-last convolutions (fp32 175 -> 171-186 ms per step, bf16 95 -> 110 ms) and
@@ -32,13 +38,16 @@ PRECISIONS = ("auto", "fp32", "bf16")
 
 
 @functools.lru_cache(maxsize=1)
-def cpu_has_amx() -> bool:
-    """Whether this CPU has AMX tiles (bf16 matrix units), as PyTorch's oneDNN sees them."""
-    probe = getattr(torch.cpu, "_is_amx_tile_supported", None)
-    try:
-        return bool(probe()) if probe is not None else False
-    except RuntimeError:  # pragma: no cover - a build without the probe's backend
-        return False
+def cpu_has_bf16_units() -> bool:
+    """Whether this CPU has bf16 matrix instructions (AMX tiles or AVX512-BF16), as PyTorch sees them."""
+    for name in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"):
+        probe = getattr(torch.cpu, name, None)
+        try:
+            if probe is not None and probe():
+                return True
+        except RuntimeError:  # pragma: no cover - a build without the probe's backend
+            continue
+    return False
 
 
 def resolve_precision(precision: str, device: torch.device) -> str:
@@ -53,7 +62,7 @@ def resolve_precision(precision: str, device: torch.device) -> str:
     device = torch.device(device)
     cuda_bf16 = device.type == "cuda" and torch.cuda.is_available() and torch.cuda.is_bf16_supported()
     if precision == "auto":
-        return "bf16" if (device.type == "cpu" and cpu_has_amx()) or cuda_bf16 else "fp32"
+        return "bf16" if (device.type == "cpu" and cpu_has_bf16_units()) or cuda_bf16 else "fp32"
     if precision == "bf16" and device.type == "cuda" and not cuda_bf16:
         raise ValueError(f"precision='bf16' but {device} does not support bf16; use 'fp32' or 'auto'")
     return precision

@@ -282,9 +282,9 @@ def test_checkpoint_write_failure_keeps_previous_checkpoint(tmp_path, monkeypatc
 def test_precision_auto_follows_the_hardware(monkeypatch):
     from policies import precision
 
-    monkeypatch.setattr(precision, "cpu_has_amx", lambda: False)
+    monkeypatch.setattr(precision, "cpu_has_bf16_units", lambda: False)
     assert precision.resolve_precision("auto", torch.device("cpu")) == "fp32"  # emulated bf16 is slower
-    monkeypatch.setattr(precision, "cpu_has_amx", lambda: True)
+    monkeypatch.setattr(precision, "cpu_has_bf16_units", lambda: True)
     assert precision.resolve_precision("auto", torch.device("cpu")) == "bf16"
     assert precision.resolve_precision("fp32", torch.device("cpu")) == "fp32"
     with pytest.raises(ValueError, match="precision must be one of"):
