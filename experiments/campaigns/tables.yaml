@@ -8,6 +8,10 @@
 # carries over: an unfinished BC training's checkpoint and best snapshot are archived (archive.py),
 # so with --until HH:MM a job stopped at a session's end resumes at its last checkpoint
 # (train.checkpoint_every) on any machine, and the multi-task jobs (~300 min) span sessions.
+# One torch thread per job: this campaign runs beside another one (ppo_lift.yaml), one per core. Beside
+# a PPO run, the CamVLA-lite training step did 209 samples/s with 1 thread and 91 with 2 (bf16, AMD
+# EPYC, 2026-12-21); alone, 2 threads are ~1.5x faster than 1, so drop this for a campaign run alone.
+env: {OMP_NUM_THREADS: "1"}
 archive: [outputs/competence]
 carries_over: true
 jobs:
