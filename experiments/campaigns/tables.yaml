@@ -1,7 +1,8 @@
 # Issue 13: the paper's tables at full size on the competent recipe, every run in outputs/competence
 # (Lift's baseline and CamVLA seeds come from ppo_lift.yaml, which trains them for PPO). Ordered so
 # that each table's gate comes first: the privileged-state bound per task (3 seeds, 5k steps, the
-# canonical view), then the single-task image policies seed by seed, then density, feature source and
+# canonical view), then the single-task image policies seed by seed (CamVLA first: its >= 70% gate on
+# the training views decides whether a task keeps the 12k-step recipe), then density, feature source and
 # pose on Lift. The pages: python experiments/report.py --bc outputs/competence --out reports
 #   python experiments/campaign.py experiments/campaigns/tables.yaml [--status]
 # minutes: a job's wall time with the 2 cores to itself (fp32), estimated from the Lift runs. Every job
@@ -40,26 +41,26 @@ jobs:
       bc.py env=Stack policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla/seed0/run.json
     minutes: 150
-  - name: baseline_Stack_seed0
-    run: >-
-      bc.py env=Stack policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Stack_Panda/baseline/seed0/run.json
-    minutes: 130
   - name: camvla_PickPlaceCan_seed0
     run: >-
       bc.py env=PickPlaceCan policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/camvla/seed0/run.json
     minutes: 150
-  - name: baseline_PickPlaceCan_seed0
-    run: >-
-      bc.py env=PickPlaceCan policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/baseline/seed0/run.json
-    minutes: 130
   - name: camvla_Door_seed0
     run: >-
       bc.py env=Door policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/camvla/seed0/run.json
     minutes: 150
+  - name: baseline_Stack_seed0
+    run: >-
+      bc.py env=Stack policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/baseline/seed0/run.json
+    minutes: 130
+  - name: baseline_PickPlaceCan_seed0
+    run: >-
+      bc.py env=PickPlaceCan policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/baseline/seed0/run.json
+    minutes: 130
   - name: baseline_Door_seed0
     run: >-
       bc.py env=Door policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
