@@ -106,3 +106,36 @@ jobs:
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_scratch_hardviews/seed0/eval_after/results.json
     env: {OMP_NUM_THREADS: "1"}
+  # The camera-frame goal (failures halved) sat at the edge with 3 seeds: 0.41x seen, 0.53x unseen on
+  # the test grid; the training-view curves are flat from ~75k env steps, so a longer budget is not the
+  # lever. Two more seeds of the same recipe settle it, reported with all five (nothing chosen on the
+  # test grid). fp32 as seeds 0-2 were trained (precision=auto would take bf16 on this CPU since
+  # 2026-12-21), one thread beside the other campaign.
+  - name: bc_camvla_seed3
+    run: >-
+      bc.py env=Lift policy=camvla "seeds=[0,1,2,3]" train.precision=fp32 eval.episodes=20 out_root=outputs/competence
+      eval.progress=false
+    done: outputs/competence/Lift_Panda/camvla/seed3/run.json
+    minutes: 135
+    env: {OMP_NUM_THREADS: "1"}
+  - name: ppo_camera_seed3
+    run: >-
+      ppo_finetune.py env=Lift action_frame=camera seed=3 init=outputs/competence/Lift_Panda/camvla/seed3/train/policy.pt
+      ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
+      ppo.progress_bar=false eval.progress=false
+    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed3/eval_after/results.json
+    env: {OMP_NUM_THREADS: "1"}
+  - name: bc_camvla_seed4
+    run: >-
+      bc.py env=Lift policy=camvla "seeds=[0,1,2,3,4]" train.precision=fp32 eval.episodes=20 out_root=outputs/competence
+      eval.progress=false
+    done: outputs/competence/Lift_Panda/camvla/seed4/run.json
+    minutes: 135
+    env: {OMP_NUM_THREADS: "1"}
+  - name: ppo_camera_seed4
+    run: >-
+      ppo_finetune.py env=Lift action_frame=camera seed=4 init=outputs/competence/Lift_Panda/camvla/seed4/train/policy.pt
+      ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
+      ppo.progress_bar=false eval.progress=false
+    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed4/eval_after/results.json
+    env: {OMP_NUM_THREADS: "1"}
