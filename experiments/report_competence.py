@@ -95,13 +95,16 @@ def _pooled_wins(result: dict, key: str) -> tuple[int, int]:
 
 def rate_interval(results: list[dict], key: str) -> tuple[float, float, float] | None:
     """``(rate, low, high)`` of ``key``: over seeds the mean and its 95% t-interval; one seed the
-    pooled episodes' rate and Wilson interval; None when a seed lacks the key."""
+    pooled episodes' rate with the run's own interval (Wilson at the effective n of its placement
+    clusters: the test grid's views share placements), or plain Wilson where the run has none;
+    None when a seed lacks the key."""
     values = [r["summary"][key] for r in results]
     if not values or any(v is None for v in values):
         return None
     if len(values) == 1:
         wins, n = _pooled_wins(results[0], key)
-        return (wins / n, *wilson_interval(wins, n))
+        ci = results[0]["summary"].get(f"{key}_ci95")
+        return (wins / n, *(ci if ci is not None else wilson_interval(wins, n)))
     s = seed_summary(values)
     return (s["mean"], *s["ci95"])
 
@@ -110,8 +113,9 @@ def rate_cell(results: list[dict], key: str) -> str:
     if rate_interval(results, key) is None:
         return "n/a"
     if len(results) == 1:
+        rate, low, high = rate_interval(results, key)
         wins, n = _pooled_wins(results[0], key)
-        return f"{format_rate(wins / n, n)} ({wins}/{n})"
+        return f"{format_rate(rate, ci=(low, high))} ({wins}/{n})"
     return format_seeds(seed_summary([r["summary"][key] for r in results]))
 
 

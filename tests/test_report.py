@@ -221,7 +221,9 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     )
     assert "Not run yet: camvla_star, camvla_ddagger." in pages["variants.md"]
     density = pages["density.md"]
-    assert "| 30 deg | camvla | 1 | 50.0% [29.9, 70.1] (10/20) | 50.0% [33.6, 66.4] (16/32) |" in density
+    # one seed: the run's own interval, Wilson at the effective n of its placements (the fake grid's
+    # views share 4 placements and fail on the same ones: n_eff = 4), not Wilson over the pooled 20
+    assert "| 30 deg | camvla | 1 | 50.0% [12.5, 87.5] (10/20) | 50.0% [12.5, 87.5] (16/32) |" in density
     assert "| 30 deg | baseline | 2 | 50.0% +- 35.4 [0.0, 100.0] | 50.0% +- 35.4 [0.0, 100.0] |" in density
     # the paired tests: CamVLA vs baseline at 30 deg, seed 0 vs seed 0 (50% vs 25%: 5 vs 0 discordant
     # of 20 seen episodes), and 15 vs 30 deg on the views neither trained on
@@ -234,10 +236,10 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     )
     tasks = pages["multitask.md"]
     # state bound, baseline seen / unseen, CamVLA seen / unseen, multi-task baseline / CamVLA unseen
-    lift_row = "| Lift | 1 / 1 / 1 | 100.0% [83.9, 100.0] (20/20) | 50.0% [29.9, 70.1] (10/20) | "
-    lift_row += "50.0% [33.6, 66.4] (16/32) |"
+    lift_row = "| Lift | 1 / 1 / 1 | 100.0% [83.9, 100.0] (20/20) | 50.0% [12.5, 87.5] (10/20) | "
+    lift_row += "50.0% [12.5, 87.5] (16/32) |"
     assert lift_row in tasks
-    assert "| 75.0% [57.9, 86.7] (24/32) | n/a | 50.0% [33.6, 66.4] (16/32) | met / met |" in tasks
+    assert "| 75.0% [25.6, 96.3] (24/32) | n/a | 50.0% [12.5, 87.5] (16/32) | met / met |" in tasks
     assert "| Door | 3 / 0 / 0 | 75.0% +- 0.0 [75.0, 75.0] | n/a |" in tasks and "Door_Panda" not in index
     # each state bound's recipe, read from its run.json (the Lift run has none)
     recipes = "Lift: recipe not recorded; Door: 300 demos, 50,000 steps, 512x512 / 512, object rotation matrix."
@@ -250,7 +252,7 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     assert "| 10 | 75.0% [53.1, 88.8] |\n" in pages["noise.md"]  # 20 rollouts per level, Wilson
     assert "baseline 50.0% [29.9, 70.1], camvla 75.0% [53.1, 88.8]" in pages["noise.md"]
     head = pages["pose_features.md"]
-    assert "| camvla-rotonly | rotation only | encoder | no | 1 | 25.0% [11.2, 46.9] (5/20) |" in head
+    assert "| camvla-rotonly | rotation only | encoder | no | 1 | 25.0% [3.7, 74.4] (5/20) |" in head
     assert "| camvla-rotonly | camvla | seen | 20 | 0 | 10 |" in head  # 25% vs 75%, paired
     assert "| camvla | 75.0% | 75.0% | 25.0% | 25.0% |" in pages["drift.md"]
     assert "| camvla | 75.0% | 50.0% (3.0 deg) | n/a |" in pages["off_orbit.md"]
@@ -338,7 +340,7 @@ def test_ppo_page_tables_the_recipe_experiments_on_held_out_training_views(tmp_p
     assert "heldout_residual 6/8 vs heldout_residual_noimage 8/8, 0 vs 2 discordant, McNemar p = 0.5" in page
 
 
-def test_rate_interval_is_the_cells_interval_one_seed_wilson_several_the_t_interval():
+def test_rate_interval_is_the_cells_interval_one_seed_the_runs_own_several_the_t_interval():
     import report_competence as competence
 
     from camvla_suite.stats import seed_summary, wilson_interval
@@ -346,7 +348,12 @@ def test_rate_interval_is_the_cells_interval_one_seed_wilson_several_the_t_inter
     one = fake_results("camvla", lambda az: 0.75, True)  # 4 episodes per view, 3 of them successes
     wins, n = competence._pooled_wins(one, "success_seen")
     assert (wins, n) == (3 * n // 4, n) and n > 0
+    one["summary"].pop("success_seen_ci95", None)  # a run without its own interval: plain Wilson
     assert competence.rate_interval([one], "success_seen") == (wins / n, *wilson_interval(wins, n))
+    # the run's placement-clustered interval (wider than Wilson over the pooled episodes) wins
+    one["summary"]["success_seen_ci95"] = [0.5, 0.9]
+    assert competence.rate_interval([one], "success_seen") == (wins / n, 0.5, 0.9)
+    assert competence.rate_cell([one], "success_seen") == f"75.0% [50.0, 90.0] ({wins}/{n})"
     seeds = [{"summary": {"success_seen": v}} for v in (0.6, 0.8, 0.9)]
     s = seed_summary([0.6, 0.8, 0.9])
     assert competence.rate_interval(seeds, "success_seen") == (s["mean"], *s["ci95"])
