@@ -2,7 +2,8 @@
 # (Lift's baseline and CamVLA seeds come from ppo_lift.yaml, which trains them for PPO). Ordered so
 # that each table's gate comes first: the privileged-state bound per task (3 seeds, 5k steps, the
 # canonical view), then the single-task image policies seed by seed (CamVLA first: its >= 70% gate on
-# the training views decides whether a task keeps the 12k-step recipe), then density, feature source and
+# the training views decides whether a task keeps the 12k-step recipe), then density (Lift, then Stack),
+# feature source and
 # pose on Lift. The pages: python experiments/report.py --bc outputs/competence --out reports
 #   python experiments/campaign.py experiments/campaigns/tables.yaml [--status]
 # minutes: a job's wall time with the 2 cores to itself (fp32), estimated from the Lift runs. Every job
@@ -260,6 +261,129 @@ jobs:
       bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed2/run.json
     minutes: 30
+  # Table 4's 15-deg CamVLA-dagger row: Table 1's CamVLA weights, executed with the ground-truth rotation
+  - name: density_camvla_dagger_train15_seed0
+    run: >-
+      bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla_dagger/seed0/run.json
+    minutes: 30
+  - name: density_camvla_dagger_train15_seed1
+    run: >-
+      bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla_dagger/seed1/run.json
+    minutes: 30
+  - name: density_camvla_dagger_train15_seed2
+    run: >-
+      bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla_dagger/seed2/run.json
+    minutes: 30
+  # Tables 4-5 on the harder task (issue 13: Lift and one harder task): Stack, whose 15-deg rows are
+  # Table 1's (CamVLA seed 0 at its 70% gate). Stack's 740-rollout evaluation takes ~30 min.
+  - name: density_Stack_camvla_dagger_train15_seed0
+    run: >-
+      bc.py env=Stack policy=camvla_dagger weights=outputs/competence/Stack_Panda/camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla_dagger/seed0/run.json
+    minutes: 35
+  - name: density_Stack_camvla_train30_seed0
+    run: >-
+      bc.py env=Stack policy=camvla data.train_views=train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla-train30/seed0/run.json
+    minutes: 150
+  - name: density_Stack_baseline_train30_seed0
+    run: >-
+      bc.py env=Stack policy=baseline data.train_views=train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/baseline-train30/seed0/run.json
+    minutes: 130
+  - name: density_Stack_camvla_dagger_train30_seed0
+    run: >-
+      bc.py env=Stack policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Stack_Panda/camvla-train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla_dagger-train30/seed0/run.json
+    minutes: 35
+  - name: density_Stack_camvla_train45_seed0
+    run: >-
+      bc.py env=Stack policy=camvla data.train_views=train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla-train45/seed0/run.json
+    minutes: 150
+  - name: density_Stack_baseline_train45_seed0
+    run: >-
+      bc.py env=Stack policy=baseline data.train_views=train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/baseline-train45/seed0/run.json
+    minutes: 130
+  - name: density_Stack_camvla_dagger_train45_seed0
+    run: >-
+      bc.py env=Stack policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Stack_Panda/camvla-train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla_dagger-train45/seed0/run.json
+    minutes: 35
+  - name: density_Stack_camvla_dagger_train15_seed1
+    run: >-
+      bc.py env=Stack policy=camvla_dagger weights=outputs/competence/Stack_Panda/camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla_dagger/seed1/run.json
+    minutes: 35
+  - name: density_Stack_camvla_train30_seed1
+    run: >-
+      bc.py env=Stack policy=camvla data.train_views=train30 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla-train30/seed1/run.json
+    minutes: 150
+  - name: density_Stack_baseline_train30_seed1
+    run: >-
+      bc.py env=Stack policy=baseline data.train_views=train30 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/baseline-train30/seed1/run.json
+    minutes: 130
+  - name: density_Stack_camvla_dagger_train30_seed1
+    run: >-
+      bc.py env=Stack policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Stack_Panda/camvla-train30 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla_dagger-train30/seed1/run.json
+    minutes: 35
+  - name: density_Stack_camvla_train45_seed1
+    run: >-
+      bc.py env=Stack policy=camvla data.train_views=train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla-train45/seed1/run.json
+    minutes: 150
+  - name: density_Stack_baseline_train45_seed1
+    run: >-
+      bc.py env=Stack policy=baseline data.train_views=train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/baseline-train45/seed1/run.json
+    minutes: 130
+  - name: density_Stack_camvla_dagger_train45_seed1
+    run: >-
+      bc.py env=Stack policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Stack_Panda/camvla-train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla_dagger-train45/seed1/run.json
+    minutes: 35
+  - name: density_Stack_camvla_dagger_train15_seed2
+    run: >-
+      bc.py env=Stack policy=camvla_dagger weights=outputs/competence/Stack_Panda/camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla_dagger/seed2/run.json
+    minutes: 35
+  - name: density_Stack_camvla_train30_seed2
+    run: >-
+      bc.py env=Stack policy=camvla data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla-train30/seed2/run.json
+    minutes: 150
+  - name: density_Stack_baseline_train30_seed2
+    run: >-
+      bc.py env=Stack policy=baseline data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/baseline-train30/seed2/run.json
+    minutes: 130
+  - name: density_Stack_camvla_dagger_train30_seed2
+    run: >-
+      bc.py env=Stack policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Stack_Panda/camvla-train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla_dagger-train30/seed2/run.json
+    minutes: 35
+  - name: density_Stack_camvla_train45_seed2
+    run: >-
+      bc.py env=Stack policy=camvla data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla-train45/seed2/run.json
+    minutes: 150
+  - name: density_Stack_baseline_train45_seed2
+    run: >-
+      bc.py env=Stack policy=baseline data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/baseline-train45/seed2/run.json
+    minutes: 130
+  - name: density_Stack_camvla_dagger_train45_seed2
+    run: >-
+      bc.py env=Stack policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Stack_Panda/camvla-train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla_dagger-train45/seed2/run.json
+    minutes: 35
   - name: camvla_fused_seed0
     run: >-
       bc.py env=Lift policy=camvla policy.geo_features=fused "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
