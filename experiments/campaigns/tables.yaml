@@ -3,8 +3,7 @@
 # that each table's gate comes first: the privileged-state bound per task (3 seeds, 5k steps, the
 # canonical view), then the single-task image policies seed by seed (CamVLA first: its >= 70% gate on
 # the training views decides whether a task keeps the 12k-step recipe), then density (Lift, then Stack),
-# feature source and
-# pose on Lift. The pages: python experiments/report.py --bc outputs/competence --out reports
+# feature source and pose on Lift, then the multi-task policies. The pages: python experiments/report.py --bc outputs/competence --out reports
 #   python experiments/campaign.py experiments/campaigns/tables.yaml [--status]
 # minutes: a job's wall time with the 2 cores to itself (fp32), estimated from the Lift runs. Every job
 # carries over: an unfinished BC training's checkpoint and best snapshot are archived (archive.py),
