@@ -210,7 +210,7 @@ def _density_name(variant: str, interval: int) -> str:
 
 
 def density_page(bc: dict[str, Runs], out: Path, drop_table) -> str | None:
-    """Table 4 over every finished training seed (mean +- std [t-interval]; one seed: Wilson), Table 5
+    """Table 4 over every finished training seed (mean +- std [t-interval]; one seed: its clustered Wilson), Table 5
     per interval, and the paired tests of the paper's claims on identical episodes."""
     lines = [f"# {NOT_RUN['density.md'][0]}", ""]
     found = False
@@ -387,8 +387,9 @@ def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
     lines = [f"# {NOT_RUN['multitask.md'][0]}", ""]
     lines += [
         "Single-task policies per task and one language-conditioned multi-task policy over the five, each on",
-        "its task's test grid. Cells over seeds: mean +- std [95% t-interval]; one seed: Wilson interval",
-        "(episodes pooled). The state bound reads the object state, no image (its evaluation views as run).",
+        "its task's test grid. Cells over seeds: mean +- std [95% t-interval]; one seed: the run's Wilson",
+        "interval at the effective n of its placements (every view shares them), with the pooled episodes.",
+        "The state bound reads the object state, no image (its evaluation views as run).",
         "",
     ]
     lines += _table(header, rows) + [f"![tasks]({plot.name})", ""]
