@@ -110,10 +110,11 @@ def rate_interval(results: list[dict], key: str) -> tuple[float, float, float] |
 
 
 def rate_cell(results: list[dict], key: str) -> str:
-    if rate_interval(results, key) is None:
+    interval = rate_interval(results, key)
+    if interval is None:
         return "n/a"
     if len(results) == 1:
-        rate, low, high = rate_interval(results, key)
+        rate, low, high = interval
         wins, n = _pooled_wins(results[0], key)
         return f"{format_rate(rate, ci=(low, high))} ({wins}/{n})"
     return format_seeds(seed_summary([r["summary"][key] for r in results]))

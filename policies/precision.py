@@ -10,9 +10,9 @@
 - ``"fp32"`` everywhere else: on a CPU without either, oneDNN emulates bf16 and it is slower than fp32.
 
 Measured with ``benchmarks/train_throughput.py``'s training step (CamVLA-lite, 84 px, batch 64):
-on 2 Xeon cores with AMX, fp32 175 ms -> bf16 95 ms per step; on an AMD EPYC with AVX512-BF16 and no
-AMX (1 thread, beside two trainings), fp32 84-96 -> bf16 146-200 samples/s, with the same loss to
-2e-5 relative. Before AVX512-BF16 counted, that EPYC trained in fp32 at half the speed.
+on 2 Xeon cores with AMX, fp32 175 ms -> bf16 95 ms per step; on 2 AMD EPYC cores with AVX512-BF16
+and no AMX (the Lift runs' config, other jobs paused), fp32 158 -> bf16 381 samples/s, with the same
+loss to 2e-5 relative (docs/competence.md, "Speed").
 
 Measured and not used (``benchmarks/train_throughput.py``, CamVLA-lite at 84 px, batch 64, 2 cores
 with AMX): channels-last convolutions (fp32 175 -> 171-186 ms per step, bf16 95 -> 110 ms) and
