@@ -1,10 +1,12 @@
 """Env throughput of camvla_suite vs stock robosuite, measured in the same run.
 
-Ours: ``make_env`` (fast rendering, soft reset) + ``RandomizeCameraExtrinsics`` (a random
-training view per episode), one camera. Stock: ``robosuite.make`` with the same task, robot,
-camera and image size, camera observations on, its default hard reset. Both take uniform random
-actions. The two are measured in alternating rounds (so machine noise hits both alike) and the
-medians are compared. Printed as ratios; ``--json PATH`` writes them.
+Ours: ``make_env`` (fast rendering, soft reset, :class:`camvla_suite.control.ControlLoop`) +
+``RandomizeCameraExtrinsics`` (a random training view per episode), one camera; "ours with
+robosuite's step" is the same env stepping through ``rs_env.step`` (the control loop's own share).
+Stock: ``robosuite.make`` with the same task, robot, camera and image size, camera observations
+on, its default hard reset. All take uniform random actions. They are measured in alternating
+rounds (so machine noise hits them alike) and the medians are compared. Printed as ratios;
+``--json PATH`` writes them.
 
 Also runs ``--mem-resets`` resets with camera moves and reports the growth of resident memory
 after a warm-up (a GL context or texture leak would show here).
@@ -40,11 +42,13 @@ def rss_mb() -> float:
     raise RuntimeError("no VmRSS in /proc/self/status")
 
 
-def make_ours(args):
+def make_ours(args, control_loop: bool = True):
     import camvla_suite
     from wrappers import RandomizeCameraExtrinsics
 
     env = camvla_suite.make_env(args.task, robot=args.robot, camera=args.camera, image_size=args.size)
+    if not control_loop:
+        env._control = None  # robosuite's own env.step
     env = RandomizeCameraExtrinsics(env, views=camvla_suite.ViewGrid.train(15))
     env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -113,16 +117,19 @@ def main(argv=None) -> dict:
     setup_logging()
 
     ours_env, ours_step, ours_reset = make_ours(args)
+    rsloop_env, rsloop_step, _ = make_ours(args, control_loop=False)
     stock_env, stock_step, stock_reset = make_stock(args)
-    for fn in (ours_step, stock_step):  # warm-up: JIT, caches, first-frame allocations
+    for fn in (ours_step, rsloop_step, stock_step):  # warm-up: JIT, caches, first-frame allocations
         rate(fn, 10)
-    rates = {k: [] for k in ("ours_step", "stock_step", "ours_reset", "stock_reset")}
+    rates = {k: [] for k in ("ours_step", "rsloop_step", "stock_step", "ours_reset", "stock_reset")}
     for _ in tqdm(range(args.rounds), desc="rounds"):
         rates["ours_step"].append(rate(ours_step, args.steps))
+        rates["rsloop_step"].append(rate(rsloop_step, args.steps))
         rates["stock_step"].append(rate(stock_step, args.steps))
         rates["ours_reset"].append(rate(ours_reset, args.resets * 5))
         rates["stock_reset"].append(rate(stock_reset, args.resets))
     stock_env.close()
+    rsloop_env.close()
     med = {k: float(np.median(v)) for k, v in rates.items()}
 
     warmup = 50
@@ -136,9 +143,11 @@ def main(argv=None) -> dict:
 
     result = {
         "step_speedup": med["ours_step"] / med["stock_step"],
+        "control_loop_speedup": float(np.median(np.divide(rates["ours_step"], rates["rsloop_step"]))),
         "reset_speedup": med["ours_reset"] / med["stock_reset"],
         "ours_steps_per_s": med["ours_step"],
         "stock_steps_per_s": med["stock_step"],
+        "ours_with_robosuite_step_steps_per_s": med["rsloop_step"],
         "ours_resets_per_s": med["ours_reset"],
         "stock_resets_per_s": med["stock_reset"],
         "rss_growth_mb_over_resets": rss_growth,
@@ -153,6 +162,10 @@ def main(argv=None) -> dict:
     }
     ours, stock = med["ours_step"], med["stock_step"]
     print(f"step speedup  {result['step_speedup']:6.2f}x  (ours {ours:.1f} vs stock {stock:.1f} steps/s)")
+    print(
+        f"control loop  {result['control_loop_speedup']:6.2f}x  (ours {ours:.1f} vs ours with robosuite's step "
+        f"{med['rsloop_step']:.1f} steps/s; median of per-round ratios)"
+    )
     ours, stock = med["ours_reset"], med["stock_reset"]
     print(f"reset speedup {result['reset_speedup']:6.2f}x  (ours {ours:.2f} vs stock {stock:.2f} resets/s)")
     print(f"RSS growth over {args.mem_resets} resets with camera moves: {rss_growth:+.1f} MB")

@@ -41,6 +41,7 @@ import gymnasium as gym
 import numpy as np
 
 from camvla_suite import geometry
+from camvla_suite.control import ControlLoop
 
 #: Keys of ``obs`` (besides extra cameras' ``image_<name>``).
 IMAGE_KEY, PROPRIO_KEY, OBJECT_KEY = "image", "proprio", "object"
@@ -87,6 +88,8 @@ class RobosuiteAdapter(gym.Env):
         if not rs_env.has_offscreen_renderer:
             raise ValueError("create the robosuite env with has_offscreen_renderer=True")
         self.rs_env = rs_env
+        # robosuite's step, bit for bit, at ~1.35x the speed (camvla_suite.control); env.step otherwise
+        self._control = ControlLoop(rs_env) if ControlLoop.supports(rs_env) else None
         self._live_sim = LiveSim(rs_env)
         self.cameras = list(cameras)
         known = set(rs_env.sim.model.camera_names)
@@ -142,7 +145,8 @@ class RobosuiteAdapter(gym.Env):
             raise ValueError(f"action must have shape {self.action_space.shape}, got {action.shape}")
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action must be finite, got {action}")
-        _, reward, _, _ = self.rs_env.step(action if self.has_gripper_action else action[:6])
+        action = action if self.has_gripper_action else action[:6]
+        reward = self._control.step(action)[0] if self._control is not None else self.rs_env.step(action)[1]
         self._step_count += 1
         success = bool(self.rs_env._check_success())
         terminated = self.terminate_on_success and success

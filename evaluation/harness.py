@@ -95,8 +95,9 @@ class EvalPolicy(Protocol):
     Optional attributes: ``action_frame`` and ``state_frame`` (``"base"`` or ``"camera"``; default
     base), ``image_size`` (the env renders ``image_size`` px; default 84), ``hand_eye`` (a camera-frame
     policy's own rotation source: ``"predicted"`` or ``"ground_truth"``; default ground truth),
-    ``needs_object_state`` (the env adds ``obs["object"]``), ``label``, and ``predict_T_base_cam(obs)``
-    (its hand-eye prediction, (4, 4), OpenCV camera axes, base frame).
+    ``needs_object_state`` (the env adds ``obs["object"]``), ``label``, ``predict_T_base_cam(obs)``
+    (its hand-eye prediction, (4, 4), OpenCV camera axes, base frame) and ``reads_next_image()``
+    (False: the next step's frame need not be rendered; see :func:`rollout`).
     """
 
     def reset(self, instruction: str) -> None: ...
@@ -504,6 +505,11 @@ def rollout(
     ``on_step(env, action, obs, info)``, if given, is called after every env step (a diagnostic's
     probe of the simulator state; it must not change the env). ``grid``: ``cfg.grid()``, when the
     caller already holds it (built once per worker, not per episode).
+
+    A policy with ``reads_next_image() -> bool`` (CamVLA-lite: its chunk's actions are queued) lets
+    the env skip rendering the frames it will not read; ``obs["image"]`` is then the last rendered
+    frame. Not with a video, an ``on_step`` probe or a separate hand-eye predictor, which may read
+    every frame.
     """
     grid = cfg.grid() if grid is None else grid
     seed = episode_seed(cfg, view_index, episode)
@@ -513,6 +519,13 @@ def rollout(
     if predictor is not None and predictor is not policy:
         predictor.reset(instruction)
     frames = [obs["image"]] if video_path else None
+    skip_renders = (
+        hasattr(policy, "reads_next_image")
+        and hasattr(env.unwrapped, "reuse_images_next_step")
+        and video_path is None
+        and on_step is None
+        and predictor in (None, policy)
+    )
     rot_errs, trans_errs = [], []
     success, ret, length = False, 0.0, 0
     for _ in range(horizon):
@@ -521,6 +534,8 @@ def rollout(
             rot, trans = _hand_eye_errors(predictor, obs, info)
             rot_errs.append(rot)
             trans_errs.append(trans)
+        if skip_renders and not policy.reads_next_image():
+            env.unwrapped.reuse_images_next_step()  # rendering is ~1/5 of a step (docs/measurements.md)
         obs, reward, terminated, truncated, info = env.step(action)
         if on_step is not None:
             on_step(env, action, obs, info)

@@ -719,6 +719,18 @@ class CamVLALite(nn.Module):
             self._queue.extend(last["action"][: self.config.n_action_steps])
         return self._queue.popleft().copy()
 
+    def reads_next_image(self) -> bool:
+        """Whether the next :meth:`select_action` or hand-eye call may run the network on a new
+        observation (and so read its image): when the queued chunk is spent, or on every step for
+        ``hand_eye_refresh="step"``. False for the state policy, which reads no image.
+
+        A rollout may skip rendering the next frame when this is False
+        (:meth:`camvla_suite.RobosuiteAdapter.reuse_images_next_step`): the actions are the same.
+        """
+        if self.encoder is None:
+            return False
+        return not self._queue or self.config.hand_eye_refresh == "step"
+
     def chunk_context(self) -> tuple[np.ndarray, int]:
         """Where :meth:`select_action` is in the current chunk: the fused features (D,) of the pass
         that produced the chunk and the index (0 .. n_action_steps-1) of the action it last returned.
