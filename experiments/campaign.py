@@ -28,6 +28,12 @@ What the runner adds to the scripts' own resume:
 - **Records** one JSON line per job in ``outputs/campaign/<campaign>/jobs.jsonl``: command, commit,
   start, wall seconds, exit code; each job's output goes to ``.../logs/<job>.log``.
 - **Stops** at the first job that fails, with its exit code.
+- **Shares a file between runners.** A runner holds a job while it runs it
+  (``outputs/campaign/<campaign>/running/<job>.pid``, created exclusively; a file whose process
+  is gone is stale and taken over), and another runner of the same file passes over a held job.
+  A job starts only once the jobs it names under ``after`` are done; a runner whose remaining jobs
+  are all held, or wait on held ones, waits for them. So two runners of one file use both cores and
+  never run a job twice, nor a job before what it needs.
 - **Fits the session** (``--until HH:MM``): a development machine can be replaced between sessions
   with nothing outside git left but the archive. With ``--until``, a job starts only if its ``minutes``
   (its wall time with the cores to itself, as the file states it) end before the deadline, or if it
@@ -49,6 +55,7 @@ Campaign file::
         env: {OMP_NUM_THREADS: "1"}               # this job only (optional)
         minutes: 150                              # wall time alone on the machine (optional; --until)
         carries_over: false                       # true: resumable on a new machine (optional; --until)
+        after: [bc_camvla_seed0]                  # jobs (earlier in the file) that must be done first (optional)
 """
 
 from __future__ import annotations
@@ -73,11 +80,13 @@ import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 STATE = ROOT / "outputs" / "campaign"
-JOB_KEYS = {"name", "run", "done", "env", "minutes", "carries_over"}
+JOB_KEYS = {"name", "run", "done", "env", "minutes", "carries_over", "after"}
 FILE_KEYS = {"archive", "env", "jobs", "carries_over"}
 NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 #: seconds a job stopped at the deadline gets between SIGTERM and SIGKILL
 GRACE_S = 60.0
+#: seconds between looks at the jobs another runner holds
+WAIT_S = 60.0
 
 
 @dataclass(frozen=True)
@@ -89,6 +98,7 @@ class Job:
     env: dict[str, str] = field(default_factory=dict)
     minutes: float | None = None  # expected wall time with the machine to itself
     carries_over: bool = False  # its resumable state is archived: a kill loses little, on any machine
+    after: tuple[str, ...] = ()  # jobs that must be done before this one starts
 
     def is_done(self, root: Path) -> bool:
         return self.done is not None and (root / self.done).is_file()
@@ -155,6 +165,11 @@ def load_campaign(path: Path, scripts: Path = ROOT / "experiments") -> Campaign:
         carries_over = entry.get("carries_over", default_carry)
         if not isinstance(carries_over, bool):
             raise ValueError(f"{where} ({name}): carries_over must be true or false, got {carries_over!r}")
+        after = entry.get("after") or []
+        if not isinstance(after, list) or any(str(a) not in seen - {name} for a in after):
+            raise ValueError(
+                f"{where} ({name}): after must list jobs named earlier in the file, got {entry.get('after')!r}"
+            )
         jobs.append(
             Job(
                 name,
@@ -164,6 +179,7 @@ def load_campaign(path: Path, scripts: Path = ROOT / "experiments") -> Campaign:
                 _env_map(entry.get("env"), where),
                 float(minutes) if minutes is not None else None,
                 carries_over,
+                tuple(map(str, after)),
             )
         )
     archive = spec.get("archive") or []
@@ -223,6 +239,50 @@ def status_lines(campaign: Campaign, root: Path = ROOT, state: Path = STATE) -> 
             last = f"  (last run {record['start']}, {record['wall_s'] / 60:.1f} min, exit {record['returncode']})"
         lines.append(f"  [{mark}] {job.name}{last}")
     return lines
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def _holder(folder: Path, job: Job) -> int | None:
+    """The pid of the live runner that holds ``job``, else None (a stale hold is removed)."""
+    path = folder / "running" / f"{job.name}.pid"
+    try:
+        pid = int(path.read_text().strip() or 0)
+    except (FileNotFoundError, ValueError):
+        return None
+    if pid and pid != os.getpid() and _alive(pid):
+        return pid
+    path.unlink(missing_ok=True)
+    return None
+
+
+def _hold(folder: Path, job: Job) -> bool:
+    """Take ``job`` for this runner: False if another live runner holds it."""
+    path = folder / "running" / f"{job.name}.pid"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            if _holder(folder, job) is not None:
+                return False
+            continue  # a stale hold, removed: try again
+        with os.fdopen(fd, "w") as f:
+            f.write(str(os.getpid()))
+        return True
+    return False
+
+
+def _release(folder: Path, job: Job) -> None:
+    (folder / "running" / f"{job.name}.pid").unlink(missing_ok=True)
 
 
 def _signal_group(pid: int, sig: int) -> None:
@@ -308,13 +368,26 @@ def run_campaign(
             raise ValueError(f"--only: no job named {sorted(missing)} in campaign {campaign.name}")
     folder = state / campaign.name
     (folder / "logs").mkdir(parents=True, exist_ok=True)
-    for job in campaign.jobs:
-        if only and job.name not in only:
-            continue
+    jobs = [job for job in campaign.jobs if not only or job.name in only]
+    by_name = {job.name: job for job in campaign.jobs}
+    for job in jobs:
         if job.is_done(root):
             print(f"[campaign] {job.name}: done ({job.done}), skipped", flush=True)
-            continue
+    finished: set[str] = set()  # run by this runner now (a job without a done file counts as done after it)
+    while True:
+        job, waiting, blocked = _next_job(jobs, by_name, folder, root, finished)
         left_s = (until - dt.datetime.now()).total_seconds() if until else None
+        if job is None:
+            if not waiting:
+                if blocked:
+                    print(f"[campaign] not run: {blocked}", flush=True)
+                return 0
+            if left_s is not None and left_s <= WAIT_S:
+                print(f"[campaign] stopped at --until {until:%H:%M}; another runner holds {waiting}", flush=True)
+                return 0
+            print(f"[campaign] waiting for another runner: {waiting}", flush=True)
+            time.sleep(WAIT_S)
+            continue
         if left_s is not None and not job.fits(left_s):
             need = f"needs ~{job.minutes:g} min" if job.minutes is not None else "states no minutes"
             print(
@@ -323,35 +396,12 @@ def run_campaign(
                 flush=True,
             )
             return 0
-        env = {**os.environ, **campaign.env, **job.env}  # the scripts default MUJOCO_GL=egl themselves
-        env["PYTHONPATH"] = os.pathsep.join([str(tree), *filter(None, [os.environ.get("PYTHONPATH")])])
-        cmd = [sys.executable, str(tree / "experiments" / job.script), *job.args]
-        start = dt.datetime.now().isoformat(timespec="seconds")
-        print(f"[campaign] {start} {job.name}: {shlex.join(cmd)}", flush=True)
-        t0 = time.monotonic()
-        with open(folder / "logs" / f"{job.name}.log", "a") as out:
-            out.write(f"\n===== {start} commit {commit}: {shlex.join(cmd)}\n")
-            out.flush()
-            code, stopped = _run(cmd, root, env, out, left_s)
-        wall = time.monotonic() - t0
-        record = {"job": job.name, "commit": commit, "start": start, "wall_s": round(wall, 1), "returncode": code}
-        if stopped:
-            record["stopped_at_deadline"] = True
-        record["command"] = shlex.join([job.script, *job.args])
-        with open(folder / "jobs.jsonl", "a") as f:
-            f.write(json.dumps(record) + "\n")
-        print(f"[campaign] {job.name}: exit {code} after {wall / 60:.1f} min", flush=True)
-        # what finished is kept in git (reports/runs/) even when the job failed later on; a folder that a
-        # later job creates is not there yet
-        present = [folder for folder in campaign.archive if (root / folder).is_dir()]
-        if present:
-            archive = [sys.executable, str(root / "experiments" / "archive.py"), "save", *present]
-            saved = subprocess.run(archive, cwd=root)
-            if saved.returncode != 0:
-                print(
-                    f"[campaign] warning: archive.py save exited {saved.returncode}; the run is not archived",
-                    flush=True,
-                )
+        if not _hold(folder, job):
+            continue  # another runner took it since _next_job looked
+        try:
+            code, stopped = _run_job(campaign, job, tree, commit, root, folder, left_s)
+        finally:
+            _release(folder, job)
         if stopped:
             print(f"[campaign] stopped {job.name} at --until {until:%Y-%m-%d %H:%M} (exit {code})", flush=True)
             return 0
@@ -361,7 +411,72 @@ def run_campaign(
         if job.done and not job.is_done(root):
             print(f"[campaign] stopped: {job.name} exited 0 but did not write {job.done}", flush=True)
             return 1
-    return 0
+        finished.add(job.name)
+
+
+def _next_job(
+    jobs: list[Job], by_name: dict[str, Job], folder: Path, root: Path, finished: set[str]
+) -> tuple[Job | None, str, str]:
+    """The first of ``jobs`` that is not done, not held by another runner and whose ``after`` jobs
+    are done. Else ``(None, waiting, blocked)``: the jobs other runners hold that the rest waits on,
+    and the jobs that wait on jobs this runner does not run (``--only``); both empty when all are done."""
+
+    def done(job: Job) -> bool:
+        return job.name in finished or job.is_done(root)
+
+    waiting, blocked = [], []
+    for job in jobs:
+        if done(job):
+            continue
+        holder = _holder(folder, job)
+        if holder is not None:
+            waiting.append(f"{job.name} (pid {holder})")
+            continue
+        needs = [by_name[name] for name in job.after if not done(by_name[name])]
+        if not needs:
+            return job, "", ""
+        for need in needs:
+            holder = _holder(folder, need)
+            if holder is not None:
+                waiting.append(f"{need.name} (pid {holder})")
+            elif need not in jobs:
+                blocked.append(f"{job.name} (after {need.name}, not done)")
+        # else: what it needs is still to do and comes earlier in the list: this runner has failed it or
+        # will take it first
+    return None, ", ".join(dict.fromkeys(waiting)), ", ".join(blocked)
+
+
+def _run_job(
+    campaign: Campaign, job: Job, tree: Path, commit: str, root: Path, folder: Path, left_s: float | None
+) -> tuple[int, bool]:
+    """Run one job, record it in ``jobs.jsonl`` and archive; (exit code, whether the deadline stopped it)."""
+    env = {**os.environ, **campaign.env, **job.env}  # the scripts default MUJOCO_GL=egl themselves
+    env["PYTHONPATH"] = os.pathsep.join([str(tree), *filter(None, [os.environ.get("PYTHONPATH")])])
+    cmd = [sys.executable, str(tree / "experiments" / job.script), *job.args]
+    start = dt.datetime.now().isoformat(timespec="seconds")
+    print(f"[campaign] {start} {job.name}: {shlex.join(cmd)}", flush=True)
+    t0 = time.monotonic()
+    with open(folder / "logs" / f"{job.name}.log", "a") as out:
+        out.write(f"\n===== {start} commit {commit}: {shlex.join(cmd)}\n")
+        out.flush()
+        code, stopped = _run(cmd, root, env, out, left_s)
+    wall = time.monotonic() - t0
+    record = {"job": job.name, "commit": commit, "start": start, "wall_s": round(wall, 1), "returncode": code}
+    if stopped:
+        record["stopped_at_deadline"] = True
+    record["command"] = shlex.join([job.script, *job.args])
+    with open(folder / "jobs.jsonl", "a") as f:
+        f.write(json.dumps(record) + "\n")
+    print(f"[campaign] {job.name}: exit {code} after {wall / 60:.1f} min", flush=True)
+    # what finished is kept in git (reports/runs/) even when the job failed later on; a folder that a
+    # later job creates is not there yet
+    present = [folder for folder in campaign.archive if (root / folder).is_dir()]
+    if present:
+        archive = [sys.executable, str(root / "experiments" / "archive.py"), "save", *present]
+        saved = subprocess.run(archive, cwd=root)
+        if saved.returncode != 0:
+            print(f"[campaign] warning: archive.py save exited {saved.returncode}; the run is not archived", flush=True)
+    return code, stopped
 
 
 def main(argv: list[str] | None = None) -> int:

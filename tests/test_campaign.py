@@ -96,6 +96,12 @@ def test_a_job_that_exits_0_without_its_done_file_stops_the_queue(root: Path):
         ([{"name": "a", "run": "job.py", "minutes": "2h"}], {}, "minutes must be a positive number, got '2h'"),
         ([{"name": "a", "run": "job.py", "carries_over": "yes"}], {}, "carries_over must be true or false"),
         ([{"name": "a", "run": "job.py"}], {"carries_over": 1}, "carries_over must be true or false, got 1"),
+        (
+            [{"name": "a", "run": "job.py", "after": ["b"]}, {"name": "b", "run": "job.py"}],
+            {},
+            "after must list jobs named earlier in the file, got ['b']",
+        ),
+        ([{"name": "a", "run": "job.py", "after": "a"}], {}, "after must list jobs named earlier in the file, got 'a'"),
     ],
 )
 def test_a_bad_campaign_file_names_the_bad_value(root: Path, jobs, extra, message):
@@ -271,3 +277,67 @@ def test_every_campaign_file_of_the_repository_loads(path: Path):
     """A typo in a plan of many hours would otherwise surface only when a session starts it."""
     plan = campaign.load_campaign(path)
     assert plan.jobs and all(job.done for job in plan.jobs)
+
+
+def _other_runner() -> subprocess.Popen:
+    """A live process standing for a second runner of the same file."""
+    return subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+
+
+def test_two_runners_share_a_file_without_running_a_job_twice_or_before_what_it_needs(root: Path, monkeypatch):
+    import threading
+
+    monkeypatch.setattr(campaign, "WAIT_S", 0.2)
+    path = _file(
+        root,
+        [
+            {"name": "a", "run": "job.py out/a.json", "done": "out/a.json"},
+            {"name": "b", "run": "job.py out/b.json", "done": "out/b.json", "after": ["a"]},
+            {"name": "c", "run": "job.py out/c.json", "done": "out/c.json"},
+        ],
+    )
+    plan = campaign.load_campaign(path, scripts=root / "experiments")
+    state = root / "state"
+    held = state / "plan" / "running" / "a.pid"
+    held.parent.mkdir(parents=True)
+    other = _other_runner()
+    held.write_text(str(other.pid))  # the other runner is running a
+
+    def other_finishes():
+        campaign.time.sleep(1.5)
+        (root / "out").mkdir(exist_ok=True)
+        (root / "out" / "a.json").write_text("{}")
+        held.unlink()
+        other.kill()
+
+    thread = threading.Thread(target=other_finishes)
+    thread.start()
+    try:
+        assert campaign.run_campaign(plan, tree=root, commit="x", root=root, state=state) == 0
+    finally:
+        thread.join()
+        other.kill()
+    records = [json.loads(line)["job"] for line in (state / "plan" / "jobs.jsonl").read_text().splitlines()]
+    # a was the other runner's; c went first, then b waited for a
+    assert records == ["c", "b"]
+    assert not list((state / "plan" / "running").iterdir())  # this runner's holds are released
+
+
+def test_a_stale_hold_is_taken_over_and_a_job_waiting_on_a_left_out_one_is_named(root: Path, capsys):
+    path = _file(
+        root,
+        [
+            {"name": "a", "run": "job.py out/a.json", "done": "out/a.json"},
+            {"name": "b", "run": "job.py out/b.json", "done": "out/b.json", "after": ["a"]},
+        ],
+    )
+    plan = campaign.load_campaign(path, scripts=root / "experiments")
+    state = root / "state"
+    assert campaign.run_campaign(plan, tree=root, commit="x", root=root, state=state, only={"b"}) == 0
+    assert "not run: b (after a, not done)" in capsys.readouterr().out
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (state / "plan" / "running").mkdir(parents=True, exist_ok=True)
+    (state / "plan" / "running" / "a.pid").write_text(str(dead.pid))  # a runner that was killed
+    assert campaign.run_campaign(plan, tree=root, commit="x", root=root, state=state) == 0
+    assert (root / "out" / "a.json").is_file() and (root / "out" / "b.json").is_file()

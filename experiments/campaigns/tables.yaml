@@ -12,6 +12,10 @@
 # One torch thread per job: this campaign runs beside another one (ppo_lift.yaml), one per core. Beside
 # a PPO run, the CamVLA-lite training step did 209 samples/s with 1 thread and 91 with 2 (bf16, AMD
 # EPYC, 2026-12-21); alone, 2 threads are ~1.5x faster than 1, so drop this for a campaign run alone.
+# Two runners of this file (once ppo_lift.yaml is done, one per core) share it: each holds the job it
+# runs, and `after` keeps a task's other jobs behind its CamVLA seed 0 (its gate, and the demos and
+# rendered views the others read: two runners must not collect one dataset at once) and each dagger
+# evaluation behind the training whose weights it reads.
 env: {OMP_NUM_THREADS: "1"}
 archive: [outputs/competence]
 carries_over: true
@@ -55,76 +59,91 @@ jobs:
     run: >-
       bc.py env=Stack policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline/seed0/run.json
+    after: [camvla_Stack_seed0]
     minutes: 130
   - name: baseline_PickPlaceCan_seed0
     run: >-
       bc.py env=PickPlaceCan policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/baseline/seed0/run.json
+    after: [camvla_PickPlaceCan_seed0]
     minutes: 130
   - name: baseline_Door_seed0
     run: >-
       bc.py env=Door policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed0/run.json
+    after: [camvla_Door_seed0]
     minutes: 130
   - name: camvla_Stack_seed1
     run: >-
       bc.py env=Stack policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla/seed1/run.json
+    after: [camvla_Stack_seed0]
     minutes: 150
   - name: baseline_Stack_seed1
     run: >-
       bc.py env=Stack policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline/seed1/run.json
+    after: [camvla_Stack_seed0]
     minutes: 130
   - name: camvla_PickPlaceCan_seed1
     run: >-
       bc.py env=PickPlaceCan policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/camvla/seed1/run.json
+    after: [camvla_PickPlaceCan_seed0]
     minutes: 150
   - name: baseline_PickPlaceCan_seed1
     run: >-
       bc.py env=PickPlaceCan policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/baseline/seed1/run.json
+    after: [camvla_PickPlaceCan_seed0]
     minutes: 130
   - name: camvla_Door_seed1
     run: >-
       bc.py env=Door policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/camvla/seed1/run.json
+    after: [camvla_Door_seed0]
     minutes: 150
   - name: baseline_Door_seed1
     run: >-
       bc.py env=Door policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed1/run.json
+    after: [camvla_Door_seed0]
     minutes: 130
   - name: camvla_Stack_seed2
     run: >-
       bc.py env=Stack policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla/seed2/run.json
+    after: [camvla_Stack_seed0]
     minutes: 150
   - name: baseline_Stack_seed2
     run: >-
       bc.py env=Stack policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline/seed2/run.json
+    after: [camvla_Stack_seed0]
     minutes: 130
   - name: camvla_PickPlaceCan_seed2
     run: >-
       bc.py env=PickPlaceCan policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/camvla/seed2/run.json
+    after: [camvla_PickPlaceCan_seed0]
     minutes: 150
   - name: baseline_PickPlaceCan_seed2
     run: >-
       bc.py env=PickPlaceCan policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/baseline/seed2/run.json
+    after: [camvla_PickPlaceCan_seed0]
     minutes: 130
   - name: camvla_Door_seed2
     run: >-
       bc.py env=Door policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/camvla/seed2/run.json
+    after: [camvla_Door_seed0]
     minutes: 150
   - name: baseline_Door_seed2
     run: >-
       bc.py env=Door policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed2/run.json
+    after: [camvla_Door_seed0]
     minutes: 130
   # NutAssemblySquare's state bound on its own recipe (docs/competence.md, NutAssemblySquare): the
   # stock one (5k steps, 100 demos) scored 5.1% on the selection rollouts; 300 demos, the object
@@ -149,26 +168,31 @@ jobs:
     run: >-
       bc.py env=NutAssemblySquare policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/baseline/seed0/run.json
+    after: [camvla_NutAssemblySquare_seed0]
     minutes: 130
   - name: camvla_NutAssemblySquare_seed1
     run: >-
       bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/camvla/seed1/run.json
+    after: [camvla_NutAssemblySquare_seed0]
     minutes: 150
   - name: baseline_NutAssemblySquare_seed1
     run: >-
       bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/baseline/seed1/run.json
+    after: [camvla_NutAssemblySquare_seed0]
     minutes: 130
   - name: camvla_NutAssemblySquare_seed2
     run: >-
       bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/camvla/seed2/run.json
+    after: [camvla_NutAssemblySquare_seed0]
     minutes: 150
   - name: baseline_NutAssemblySquare_seed2
     run: >-
       bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/baseline/seed2/run.json
+    after: [camvla_NutAssemblySquare_seed0]
     minutes: 130
   - name: density_camvla_train30_seed0
     run: >-
@@ -184,6 +208,7 @@ jobs:
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Lift_Panda/camvla-train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train30/seed0/run.json
+    after: [density_camvla_train30_seed0]
     minutes: 30
   - name: density_camvla_train45_seed0
     run: >-
@@ -199,6 +224,7 @@ jobs:
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed0/run.json
+    after: [density_camvla_train45_seed0]
     minutes: 30
   - name: density_camvla_train30_seed1
     run: >-
@@ -214,6 +240,7 @@ jobs:
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Lift_Panda/camvla-train30 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train30/seed1/run.json
+    after: [density_camvla_train30_seed1]
     minutes: 30
   - name: density_camvla_train45_seed1
     run: >-
@@ -229,6 +256,7 @@ jobs:
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed1/run.json
+    after: [density_camvla_train45_seed1]
     minutes: 30
   - name: density_camvla_train30_seed2
     run: >-
@@ -244,6 +272,7 @@ jobs:
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Lift_Panda/camvla-train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train30/seed2/run.json
+    after: [density_camvla_train30_seed2]
     minutes: 30
   - name: density_camvla_train45_seed2
     run: >-
@@ -259,6 +288,7 @@ jobs:
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed2/run.json
+    after: [density_camvla_train45_seed2]
     minutes: 30
   # Table 4's 15-deg CamVLA-dagger row: Table 1's CamVLA weights, executed with the ground-truth rotation
   - name: density_camvla_dagger_train15_seed0
@@ -282,6 +312,7 @@ jobs:
     run: >-
       bc.py env=Stack policy=camvla_dagger weights=outputs/competence/Stack_Panda/camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger/seed0/run.json
+    after: [camvla_Stack_seed0]
     minutes: 35
   - name: density_Stack_camvla_train30_seed0
     run: >-
@@ -297,6 +328,7 @@ jobs:
     run: >-
       bc.py env=Stack policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Stack_Panda/camvla-train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger-train30/seed0/run.json
+    after: [density_Stack_camvla_train30_seed0]
     minutes: 35
   - name: density_Stack_camvla_train45_seed0
     run: >-
@@ -312,11 +344,13 @@ jobs:
     run: >-
       bc.py env=Stack policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Stack_Panda/camvla-train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger-train45/seed0/run.json
+    after: [density_Stack_camvla_train45_seed0]
     minutes: 35
   - name: density_Stack_camvla_dagger_train15_seed1
     run: >-
       bc.py env=Stack policy=camvla_dagger weights=outputs/competence/Stack_Panda/camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger/seed1/run.json
+    after: [camvla_Stack_seed1]
     minutes: 35
   - name: density_Stack_camvla_train30_seed1
     run: >-
@@ -332,6 +366,7 @@ jobs:
     run: >-
       bc.py env=Stack policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Stack_Panda/camvla-train30 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger-train30/seed1/run.json
+    after: [density_Stack_camvla_train30_seed1]
     minutes: 35
   - name: density_Stack_camvla_train45_seed1
     run: >-
@@ -347,11 +382,13 @@ jobs:
     run: >-
       bc.py env=Stack policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Stack_Panda/camvla-train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger-train45/seed1/run.json
+    after: [density_Stack_camvla_train45_seed1]
     minutes: 35
   - name: density_Stack_camvla_dagger_train15_seed2
     run: >-
       bc.py env=Stack policy=camvla_dagger weights=outputs/competence/Stack_Panda/camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger/seed2/run.json
+    after: [camvla_Stack_seed2]
     minutes: 35
   - name: density_Stack_camvla_train30_seed2
     run: >-
@@ -367,6 +404,7 @@ jobs:
     run: >-
       bc.py env=Stack policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Stack_Panda/camvla-train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger-train30/seed2/run.json
+    after: [density_Stack_camvla_train30_seed2]
     minutes: 35
   - name: density_Stack_camvla_train45_seed2
     run: >-
@@ -382,6 +420,7 @@ jobs:
     run: >-
       bc.py env=Stack policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Stack_Panda/camvla-train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger-train45/seed2/run.json
+    after: [density_Stack_camvla_train45_seed2]
     minutes: 35
   - name: camvla_fused_seed0
     run: >-
@@ -427,19 +466,23 @@ jobs:
     run: >-
       bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/camvla/seed0/run.json
+    after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
     minutes: 300
   - name: multitask_baseline_seed0
     run: >-
       bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/baseline/seed0/run.json
+    after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
     minutes: 300
   - name: multitask_camvla_seed1
     run: >-
       bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/camvla/seed1/run.json
+    after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
     minutes: 300
   - name: multitask_baseline_seed1
     run: >-
       bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/baseline/seed1/run.json
+    after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
     minutes: 300
