@@ -110,9 +110,9 @@ class ResidualInputs:
         self.t = 0
 
     def needs_image_next(self) -> bool:
-        """Whether the next :meth:`step` runs the BC network (its chunk is used up)."""
-        _, position = self.bc.chunk_context()
-        return position == self.k - 1
+        """Whether the next :meth:`step` may read the observation's image: the BC chunk is used up,
+        or BC's hand-eye is refreshed every step (:meth:`CamVLALite.reads_next_image`)."""
+        return self.bc.reads_next_image()
 
     def step(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """The BC action (7,) for ``obs`` and the residual observation (``dim``,), float32."""
@@ -192,7 +192,7 @@ class ResidualEnv(gym.Wrapper):
         self._bc_action: np.ndarray | None = None
         # Rendering is a large part of a step; BC reads a frame once per chunk (its hand-eye too,
         # unless it refreshes every step), so the frames in between need not be drawn.
-        self._skip_render = bc.config.hand_eye_refresh != "step" and hasattr(env.unwrapped, "reuse_images_next_step")
+        self._skip_render = hasattr(env.unwrapped, "reuse_images_next_step")
 
     def _observe(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         self._bc_action, vector = self.inputs.step(obs)
@@ -337,6 +337,10 @@ class ResidualPolicy:
 
     def reset(self, instruction: str) -> None:
         self.inputs.reset(instruction)
+
+    def reads_next_image(self) -> bool:
+        """False while BC executes its chunk: an evaluation need not render that frame."""
+        return self.inputs.needs_image_next()
 
     def select_action(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         action, vector = self.inputs.step(obs)

@@ -55,3 +55,25 @@ def tiny_policy_options(instruction: str = "lift the red cube", image_size: int 
         "chunk": 4,
         "n_action_steps": 2,
     }
+
+
+def rollouts_with_and_without_skipped_renders(env, policy, cfg, instruction: str, horizon: int, predictor=None):
+    """One :func:`evaluation.rollout` that may skip renders, then the same episode with every frame
+    rendered (an ``on_step`` probe turns the skipping off). Returns, per rollout, the episode record
+    (without its wall time), the actions stepped (N, 7) and the number of frames rendered."""
+    from evaluation.harness import rollout
+
+    adapter, step = env.unwrapped, env.step
+    render, renders, actions = adapter.render_camera, [], []
+    adapter.render_camera = lambda *a, **k: renders.__setitem__(-1, renders[-1] + 1) or render(*a, **k)
+    env.step = lambda action: actions[-1].append(np.array(action)) or step(action)
+    episodes = []
+    try:
+        for probe in (None, lambda *args: None):
+            renders.append(0)
+            actions.append([])
+            episode = rollout(env, policy, cfg, 0, 0, instruction, horizon, predictor=predictor, on_step=probe)
+            episodes.append({k: v for k, v in episode.items() if k != "seconds"})
+    finally:
+        adapter.render_camera, env.step = render, step
+    return episodes, [np.stack(a) for a in actions], renders

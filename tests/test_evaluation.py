@@ -20,7 +20,7 @@ from evaluation.harness import (
     summarize,
 )
 from policies import CamVLALite, PolicyConfig
-from tests.fakes import tiny_policy_options
+from tests.fakes import rollouts_with_and_without_skipped_renders, tiny_policy_options
 
 TINY = tiny_policy_options()
 
@@ -323,28 +323,18 @@ def test_a_policy_object_gets_clear_errors():
 def test_skipped_renders_leave_the_rollout_unchanged(saved, refresh):
     """A chunked policy reads one frame per chunk: the frames in between are not rendered, and the
     episode (every action, the hand-eye errors, the return) is the same as with every frame rendered."""
-    from evaluation.harness import rollout
-
     w = _episode_env(saved["camvla"])
-    env, policy, cfg = w["env"], w["policy"], w["cfg"]
+    env, policy = w["env"], w["policy"]
     policy.config = policy.config.replace(hand_eye_refresh=refresh)
-    adapter, step = env.unwrapped, env.step
-    render, renders, actions = adapter.render_camera, [], []
-    adapter.render_camera = lambda *a, **k: renders.__setitem__(-1, renders[-1] + 1) or render(*a, **k)
-    env.step = lambda action: actions[-1].append(np.array(action)) or step(action)
     try:
-        episodes = []
-        for probe in (None, lambda *args: None):  # an on_step probe turns the skipping off
-            renders.append(0)
-            actions.append([])
-            episode = rollout(env, policy, cfg, 0, 0, "lift the red cube", 12, predictor=policy, on_step=probe)
-            episodes.append({k: v for k, v in episode.items() if k != "seconds"})
-        assert episodes[0] == episodes[1]
-        np.testing.assert_array_equal(np.stack(actions[0]), np.stack(actions[1]))
-        n_steps = episodes[0]["length"]
-        assert renders[1] == 1 + n_steps  # the reset's frame and every step's
-        # n_action_steps = 2: one frame in two is read, unless the hand-eye is refreshed every step
-        assert renders[0] == (1 + n_steps if refresh == "step" else 1 + n_steps // 2)
+        episodes, actions, renders = rollouts_with_and_without_skipped_renders(
+            env, policy, w["cfg"], "lift the red cube", 12, predictor=policy
+        )
     finally:
-        adapter.render_camera, env.step = render, step
         env.close()
+    assert episodes[0] == episodes[1]
+    np.testing.assert_array_equal(actions[0], actions[1])
+    n_steps = episodes[0]["length"]
+    assert renders[1] == 1 + n_steps  # the reset's frame and every step's
+    # n_action_steps = 2: one frame in two is read, unless the hand-eye is refreshed every step
+    assert renders[0] == (1 + n_steps if refresh == "step" else 1 + n_steps // 2)

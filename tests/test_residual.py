@@ -10,7 +10,7 @@ import torch
 
 from policies import CamVLALite, PolicyConfig
 from policies.residual import ResidualActorCritic, ResidualEnv, ResidualInputs, ResidualPolicy, residual_policy_kwargs
-from tests.fakes import tiny_policy_options
+from tests.fakes import rollouts_with_and_without_skipped_renders, tiny_policy_options
 
 INSTRUCTION = "lift the red cube"
 TINY = tiny_policy_options()
@@ -97,6 +97,28 @@ def test_untrained_residual_executes_exactly_the_bc_chunks(bc):
         expected = solo.select_action(obs)
         np.testing.assert_allclose(policy.select_action(obs), expected, atol=1e-5)
         ref_obs, *_ = reference.step(expected)
+
+
+@pytest.mark.robosuite
+def test_an_evaluation_renders_only_the_frames_the_tuned_policy_reads(bc):
+    from camvla_suite.data.demos import EnvSpec
+    from evaluation.harness import EvalConfig, make_eval_env
+
+    actor = _actor(ResidualEnv(ObjectEnv(), copy.deepcopy(bc), INSTRUCTION, scale=0.1, horizon=20))
+    with torch.no_grad():
+        actor.action_net.weight.normal_(0.0, 1.0)  # a residual that changes the actions
+    policy = ResidualPolicy(bc, actor, 0.1, 20, "tuned")
+    cfg = EvalConfig(views=[30], episodes=1, horizon=10, workers=1, progress=False)
+    env, predictor = make_eval_env(EnvSpec("Lift"), policy, cfg, INSTRUCTION)
+    try:
+        episodes, actions, renders = rollouts_with_and_without_skipped_renders(
+            env, policy, cfg, INSTRUCTION, 10, predictor=predictor
+        )
+    finally:
+        env.close()
+    assert predictor is policy and episodes[0] == episodes[1]
+    np.testing.assert_array_equal(actions[0], actions[1])
+    assert renders == [1 + 10 // 2, 1 + 10]  # chunks of 2: one frame in two
 
 
 def test_residual_observation_and_scaled_clipped_action(bc):
