@@ -164,6 +164,11 @@ def main(cfg: DictConfig) -> dict:
     if init is None and ppo["actor"] == "residual":
         log.info("init=none: no BC policy to add a residual to; the whole network is the actor (actor=full)")
         ppo["actor"] = "full"
+    if init is None and ppo["critic_warmup_max_steps"]:
+        # the warm-up keeps the actor at BC until the critic is ready; from scratch there is nothing to keep,
+        # and with a success-only reward and no successes the critic cannot explain the returns at all
+        log.info("init=none: no critic warm-up (critic_warmup_max_steps=0): actor and critic learn from the start")
+        ppo["critic_warmup_max_steps"] = 0
     actor = ppo["actor"] if init else "scratch"
     if actor == "residual" and cfg.action_frame == "camera" and ppo["residual_frame"] == "base":
         actor = "baseresidual"  # the diagnostic (policies.residual): its own run

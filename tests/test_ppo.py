@@ -409,3 +409,21 @@ def test_ppo_finetune_script_smoke_per_frame(bc_policies, tmp_path, frame):
     assert len(rows) == len(after["episodes"]) and all(r["success"] == r["recorded_success"] for r in rows)
     assert all(r["class"] in failure_modes.CLASSES for r in rows)
     assert "0 ended differently" in (run / "eval_after" / "failure_modes.md").read_text()
+
+
+def test_from_scratch_ppo_has_no_critic_warm_up(tmp_path):
+    """``init=none``: no BC start to keep, so the actor learns from the first update (a warm-up
+    would wait for a critic that a success-only reward without successes never gives)."""
+    import csv
+    import json
+    import subprocess
+
+    command = _smoke_command("none", tmp_path, "action_frame=base", "test=false", "ppo.critic_warmup_max_steps=96")
+    done = subprocess.run(command, **TEXT)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "init=none: no critic warm-up" in done.stdout + done.stderr
+    run = tmp_path / "Lift_Panda" / "base_scratch" / "seed0"
+    assert json.loads((run / "run.json").read_text())["ppo_config"]["critic_warmup_max_steps"] == 0
+    with open(run / "train_log.csv") as f:
+        phases = [row["phase"] for row in csv.DictReader(f)]
+    assert phases and "warmup" not in phases

@@ -99,13 +99,6 @@ jobs:
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed2/eval_after/results.json
     env: {OMP_NUM_THREADS: "1"}
-  - name: ppo_scratch_base_seed0
-    run: >-
-      ppo_finetune.py env=Lift action_frame=base seed=0 init=none
-      ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
-      ppo.progress_bar=false eval.progress=false
-    done: outputs/ppo/Lift_Panda/base_scratch_hardviews/seed0/eval_after/results.json
-    env: {OMP_NUM_THREADS: "1"}
   # The camera-frame goal (failures halved) sat at the edge with 3 seeds: 0.41x seen, 0.53x unseen on
   # the test grid; the training-view curves are flat from ~75k env steps, so a longer budget is not the
   # lever. Two more seeds of the same recipe settle it, reported with all five (nothing chosen on the
@@ -138,4 +131,16 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed4/eval_after/results.json
+    env: {OMP_NUM_THREADS: "1"}
+  # The from-scratch reference last: its actor is the whole image network, run and updated every step
+  # (no chunks), ~7 env steps/s here (8,192 steps in ~20 min on 2026-12-21), so 200k steps are ~8 h,
+  # and the camera-frame seeds above decide the issue's goal. No critic warm-up (ppo_finetune.py turns
+  # it off for init=none: there is no BC start to keep). The first try (8,192 steps with the warm-up
+  # on) was deleted.
+  - name: ppo_scratch_base_seed0
+    run: >-
+      ppo_finetune.py env=Lift action_frame=base seed=0 init=none
+      ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
+      ppo.progress_bar=false eval.progress=false
+    done: outputs/ppo/Lift_Panda/base_scratch_hardviews/seed0/eval_after/results.json
     env: {OMP_NUM_THREADS: "1"}
