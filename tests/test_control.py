@@ -10,6 +10,7 @@ pytestmark = pytest.mark.robosuite
 
 CASES = [
     ("Lift", "Panda", 0.0),
+    ("Lift", "Panda", "hard reset"),  # robosuite builds a new MjSim (and model) at every reset
     ("Stack", "Panda", 90.0),  # a base turned against the world: the OSC's origin is the turned *_center site
     ("PickPlaceCan", "Sawyer", 0.0),
     ("Door", "Jaco", 0.0),  # a three-finger gripper
@@ -21,9 +22,9 @@ CASES = [
 
 def _pair(task, robot, base_yaw_deg):
     """Two identical envs (same model seed); the first steps with robosuite's env.step."""
-    envs = [
-        camvla_suite.make_env(task, robot=robot, image_size=16, seed=3, base_yaw_deg=base_yaw_deg) for _ in range(2)
-    ]
+    hard = base_yaw_deg == "hard reset"
+    options = {"hard_reset": True} if hard else {"base_yaw_deg": base_yaw_deg}
+    envs = [camvla_suite.make_env(task, robot=robot, image_size=16, seed=3, **options) for _ in range(2)]
     assert all(env._control is not None for env in envs), ControlLoop.unsupported(envs[0].rs_env)
     envs[0]._control = None
     return envs
