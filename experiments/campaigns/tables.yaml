@@ -61,12 +61,6 @@ jobs:
     done: outputs/competence/Stack_Panda/baseline/seed0/run.json
     after: [camvla_Stack_seed0]
     minutes: 130
-  - name: baseline_PickPlaceCan_seed0
-    run: >-
-      bc.py env=PickPlaceCan policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/baseline/seed0/run.json
-    after: [camvla_PickPlaceCan_seed0]
-    minutes: 130
   - name: baseline_Door_seed0
     run: >-
       bc.py env=Door policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
@@ -84,18 +78,6 @@ jobs:
       bc.py env=Stack policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline/seed1/run.json
     after: [camvla_Stack_seed0]
-    minutes: 130
-  - name: camvla_PickPlaceCan_seed1
-    run: >-
-      bc.py env=PickPlaceCan policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/camvla/seed1/run.json
-    after: [camvla_PickPlaceCan_seed0]
-    minutes: 150
-  - name: baseline_PickPlaceCan_seed1
-    run: >-
-      bc.py env=PickPlaceCan policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/baseline/seed1/run.json
-    after: [camvla_PickPlaceCan_seed0]
     minutes: 130
   - name: camvla_Door_seed1
     run: >-
@@ -121,18 +103,6 @@ jobs:
     done: outputs/competence/Stack_Panda/baseline/seed2/run.json
     after: [camvla_Stack_seed0]
     minutes: 130
-  - name: camvla_PickPlaceCan_seed2
-    run: >-
-      bc.py env=PickPlaceCan policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/camvla/seed2/run.json
-    after: [camvla_PickPlaceCan_seed0]
-    minutes: 150
-  - name: baseline_PickPlaceCan_seed2
-    run: >-
-      bc.py env=PickPlaceCan policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/baseline/seed2/run.json
-    after: [camvla_PickPlaceCan_seed0]
-    minutes: 130
   - name: camvla_Door_seed2
     run: >-
       bc.py env=Door policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
@@ -144,6 +114,39 @@ jobs:
       bc.py env=Door policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed2/run.json
     after: [camvla_Door_seed0]
+    minutes: 130
+  # PickPlaceCan's other image runs wait for experiments/campaigns/diag_ppc.yaml: seed 0 (100 demos)
+  # scored 66.2% on the test grid's training views, under the 70% gate, and its failures point at
+  # too few demo placements (docs/competence.md); camvla_n200 there decides the task's demo count
+  - name: baseline_PickPlaceCan_seed0
+    run: >-
+      bc.py env=PickPlaceCan policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/baseline/seed0/run.json
+    after: [camvla_PickPlaceCan_seed0]
+    minutes: 130
+  - name: camvla_PickPlaceCan_seed1
+    run: >-
+      bc.py env=PickPlaceCan policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/camvla/seed1/run.json
+    after: [camvla_PickPlaceCan_seed0]
+    minutes: 150
+  - name: baseline_PickPlaceCan_seed1
+    run: >-
+      bc.py env=PickPlaceCan policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/baseline/seed1/run.json
+    after: [camvla_PickPlaceCan_seed0]
+    minutes: 130
+  - name: camvla_PickPlaceCan_seed2
+    run: >-
+      bc.py env=PickPlaceCan policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/camvla/seed2/run.json
+    after: [camvla_PickPlaceCan_seed0]
+    minutes: 150
+  - name: baseline_PickPlaceCan_seed2
+    run: >-
+      bc.py env=PickPlaceCan policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/baseline/seed2/run.json
+    after: [camvla_PickPlaceCan_seed0]
     minutes: 130
   # NutAssemblySquare's state bound on its own recipe (docs/competence.md, NutAssemblySquare): the
   # stock one (5k steps, 100 demos) scored 5.1% on the selection rollouts; 300 demos, the object
