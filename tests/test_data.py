@@ -135,15 +135,32 @@ def test_dataset_shapes_padding_and_splits(lift_demos):
     assert set(train.demos).isdisjoint(valid.demos) and len(train.demos) + len(valid.demos) == 3
 
 
-def test_parallel_rendering_writes_the_same_files(lift_demos, tmp_path):
-    """workers=2 renders views in two processes: the same images and hand-eyes as in-process."""
+def test_parallel_rendering_writes_the_same_files(lift_demos, tmp_path, monkeypatch):
+    """workers=2 renders views in two processes: the same images and hand-eyes as in-process, and the
+    progress bar counts every frame."""
     import shutil
 
+    import camvla_suite.data.render as render
+
+    class Bar:
+        def __init__(self, total, *args, **kwargs):
+            self.total, self.updates = total, []
+
+        def update(self, n):
+            self.updates.append(n)
+
+        def close(self):
+            bars.append(self)
+
+    bars = []
+    monkeypatch.setattr(render, "progress_bar", Bar)
     path, files = lift_demos
     copy = tmp_path / "copy.hdf5"
     shutil.copyfile(path, copy)
     parallel = render_views(copy, VIEWS, image_size=64, progress=False, workers=2)
     assert [p.name for p in parallel] == [p.name for p in files]
+    (bar,) = bars
+    assert sum(bar.updates) == bar.total > 0 and min(bar.updates) >= 0
     for a, b in zip(files, parallel, strict=True):
         with h5py.File(a, "r") as fa, h5py.File(b, "r") as fb:
             for name in ("demo_0", "demo_2"):

@@ -164,28 +164,58 @@ def render_views(
             for resolved, path in todo:
                 renderer.render_file(resolved, path, bar.update)
         else:
-            import multiprocessing as mp
-
-            shares = [todo[i::n_workers] for i in range(n_workers)]
-            ctx = mp.get_context("spawn")  # no forked GL contexts
-            with ctx.Pool(n_workers) as pool:
-                jobs = [(str(demo_path), options, [(v.to_dict(), str(p)) for v, p in share]) for share in shares]
-                for rendered in pool.imap_unordered(_render_share, jobs):
-                    bar.update(rendered)
+            _render_in_workers(demo_path, options, todo, n_workers, bar.update)
         bar.close()
     log.info("%d view files for %s in %s (%d rendered now)", len(written), demo_path, out_dir, len(todo))
     return written
 
 
-def _render_share(job) -> int:
-    """Worker: render a list of views into their files; returns the frames rendered."""
-    demo_path, options, views = job
+def _render_in_workers(demo_path, options: dict, todo: list[tuple[View, Path]], n_workers: int, progress) -> None:
+    """Render view files in ``n_workers`` processes, one file per task (the next goes to the first
+    free worker), each worker with its own env; ``progress(frames)`` as demos finish, polled here."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")  # no forked GL contexts
+    frames = ctx.Value("q", 0)  # frames rendered by all workers, counted as each demo finishes
+    tasks = [(v.to_dict(), str(p)) for v, p in todo]
+    with ctx.Pool(n_workers, initializer=_start_worker, initargs=(str(demo_path), options, frames)) as pool:
+        result, shown = pool.map_async(_render_task, tasks, chunksize=1), 0
+        while not result.ready():
+            result.wait(1.0)
+            done = frames.value
+            progress(done - shown)
+            shown = done
+        result.get()  # re-raises a worker's error
+        progress(frames.value - shown)
+
+
+_WORKER: dict = {}
+
+
+def _start_worker(demo_path: str, options: dict, frames) -> None:
+    """Pool initializer: one renderer per worker process. An error is kept and raised by the first
+    task (raised here, it would make the pool restart the worker forever)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
-    frames = 0
-    with _Renderer(demo_path, **options) as renderer:
-        for view, path in views:
-            frames += renderer.render_file(View(**view), Path(path))
-    return frames
+    _WORKER.clear()
+    _WORKER["frames"] = frames
+    try:
+        _WORKER["renderer"] = _Renderer(demo_path, **options)  # lives as long as the worker
+    except Exception as exc:  # noqa: BLE001 - re-raised in _render_task
+        _WORKER["error"] = exc
+
+
+def _render_task(task: tuple[dict, str]) -> int:
+    """Worker: render one view file; returns its frames."""
+    if "error" in _WORKER:
+        raise RuntimeError(f"render worker failed to start: {_WORKER['error']!r}") from _WORKER["error"]
+    view, path = task
+    counter = _WORKER["frames"]
+
+    def count(n: int) -> None:
+        with counter.get_lock():
+            counter.value += n
+
+    return _WORKER["renderer"].render_file(View(**view), Path(path), count)
 
 
 class _Renderer:
