@@ -8,6 +8,7 @@ run. So a campaign killed at any point and started again does only what is missi
     python experiments/campaign.py experiments/campaigns/ppo_lift.yaml            # run what is missing
     python experiments/campaign.py experiments/campaigns/ppo_lift.yaml --status   # what is done, what is left
     nohup nice -n 19 python experiments/campaign.py <file> > /tmp/campaign.out 2>&1 &
+    python experiments/campaign.py ppo_lift.yaml tables.yaml   # tables.yaml once ppo_lift.yaml is all done
 
 Two campaigns side by side on 2 cores: give the one that matters a lower nice value (say 0, the
 other 19). A 2-thread BC training step takes ~0.46 s alone; beside equal-priority work it took
@@ -414,6 +415,23 @@ def run_campaign(
         finished.add(job.name)
 
 
+def run_campaigns(campaigns: list[Campaign], tree: Path, commit: str, root: Path = ROOT, **kwargs) -> int:
+    """Run several campaigns in priority order with one runner: the next starts only when every job
+    of the one before is done (a runner whose first file ends mid-session takes up the second
+    without anyone restarting it). Returns the first non-zero exit code, else 0; a campaign left
+    unfinished (its deadline, a job that does not fit, another runner's hold) ends the run there."""
+    for plan in campaigns:
+        code = run_campaign(plan, tree, commit, root=root, **kwargs)
+        if code != 0:
+            return code
+        left = [job.name for job in plan.jobs if not job.is_done(root)]
+        if left:
+            if plan is not campaigns[-1]:
+                print(f"[campaign] {plan.name} is not done ({len(left)} jobs left): the next file waits", flush=True)
+            return 0
+    return 0
+
+
 def _next_job(
     jobs: list[Job], by_name: dict[str, Job], folder: Path, root: Path, finished: set[str]
 ) -> tuple[Job | None, str, str]:
@@ -481,7 +499,9 @@ def _run_job(
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("file", type=Path, help="campaign YAML (experiments/campaigns/)")
+    parser.add_argument(
+        "file", type=Path, nargs="+", help="campaign YAML (experiments/campaigns/); several: run in this order"
+    )
     parser.add_argument("--status", action="store_true", help="list the jobs, done or to do, and exit")
     parser.add_argument("--only", nargs="+", metavar="JOB", help="run only these jobs (in the file's order)")
     parser.add_argument("--commit", default="HEAD", help="the commit whose code the jobs run (default HEAD)")
@@ -494,15 +514,17 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))  # so the running job is stopped too
     until = parse_until(args.until) if args.until else None
-    campaign = load_campaign(args.file)
+    campaigns = [load_campaign(path) for path in args.file]
     if args.status:
-        print("\n".join(status_lines(campaign)))
+        print("\n".join(line for plan in campaigns for line in status_lines(plan)))
         return 0
+    if args.only and len(campaigns) > 1:
+        parser.error(f"--only takes one campaign file, got {len(campaigns)}: {' '.join(map(str, args.file))}")
     if args.live:
         tree, commit = ROOT, "live"
     else:
         tree, commit = frozen_tree(args.commit)
-    return run_campaign(campaign, tree, commit, only=set(args.only) if args.only else None, until=until)
+    return run_campaigns(campaigns, tree, commit, only=set(args.only) if args.only else None, until=until)
 
 
 if __name__ == "__main__":

@@ -341,3 +341,43 @@ def test_a_stale_hold_is_taken_over_and_a_job_waiting_on_a_left_out_one_is_named
     (state / "plan" / "running" / "a.pid").write_text(str(dead.pid))  # a runner that was killed
     assert campaign.run_campaign(plan, tree=root, commit="x", root=root, state=state) == 0
     assert (root / "out" / "a.json").is_file() and (root / "out" / "b.json").is_file()
+
+
+def test_several_files_run_in_order_and_the_next_waits_until_the_first_is_all_done(root: Path):
+    def plan(name: str, jobs: list[dict]) -> campaign.Campaign:
+        path = root / f"{name}.yaml"
+        path.write_text(json.dumps({"jobs": jobs}))
+        return campaign.load_campaign(path, scripts=root / "experiments")
+
+    state = root / "state"
+    first = plan("first", [{"name": "a", "run": "job.py out/a.json", "done": "out/a.json", "minutes": 0.05}])
+    second = plan("second", [{"name": "b", "run": "job.py out/b.json", "done": "out/b.json", "minutes": 0.05}])
+    assert campaign.run_campaigns([first, second], tree=root, commit="x", root=root, state=state) == 0
+    assert (root / "out" / "a.json").is_file() and (root / "out" / "b.json").is_file()
+
+    # the first file's next job does not fit before the deadline: the second file's job is not started
+    first = plan(
+        "first",
+        [
+            {"name": "a", "run": "job.py out/a.json", "done": "out/a.json"},
+            {"name": "c", "run": "job.py out/c.json", "done": "out/c.json", "minutes": 600},
+        ],
+    )
+    second = plan("second", [{"name": "d", "run": "job.py out/d.json", "done": "out/d.json", "minutes": 0.05}])
+    soon = campaign.dt.datetime.now() + campaign.dt.timedelta(minutes=30)
+    assert campaign.run_campaigns([first, second], tree=root, commit="x", root=root, state=state, until=soon) == 0
+    assert not (root / "out" / "c.json").exists() and not (root / "out" / "d.json").exists()
+
+    # a failure in the first file is the exit code, and the second does not run
+    first = plan("first", [{"name": "e", "run": "job.py out/e.json 4", "done": "out/e.json"}])
+    assert campaign.run_campaigns([first, second], tree=root, commit="x", root=root, state=state) == 4
+    assert not (root / "out" / "d.json").exists()
+
+
+def test_only_takes_one_file(root: Path, capsys):
+    a, b = root / "a.yaml", root / "b.yaml"
+    for path in (a, b):
+        path.write_text(json.dumps({"jobs": [{"name": "x", "run": "bc.py debug=smoke", "done": "out/x.json"}]}))
+    with pytest.raises(SystemExit):
+        campaign.main([str(a), str(b), "--only", "x"])
+    assert "--only takes one campaign file, got 2" in capsys.readouterr().err
