@@ -7,6 +7,8 @@
 # minutes: a BC job's wall time with the 2 cores to itself; carries_over (every job): PPO's ppo.zip and
 # an unfinished BC training's checkpoint are archived, so a job may start late in a session and
 # resume on any machine (campaign.py --until HH:MM).
+# A PPO job is done at its run.json, written after its last evaluation (eval_after/ comes before the
+# selection set and the independent-placement grid: a job stopped between them is not done).
 archive: [outputs/competence, outputs/ppo, outputs/ppo_recipe]
 carries_over: true
 jobs:
@@ -19,7 +21,7 @@ jobs:
       ppo_finetune.py env=Lift action_frame=camera seed=0 init=outputs/competence/Lift_Panda/camvla/seed0/train/policy.pt
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
-    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed0/eval_after/results.json
+    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed0/run.json
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_camvla_seed1
     run: bc.py env=Lift policy=camvla "seeds=[0,1]" eval.episodes=20 out_root=outputs/competence eval.progress=false
@@ -30,7 +32,7 @@ jobs:
       ppo_finetune.py env=Lift action_frame=camera seed=1 init=outputs/competence/Lift_Panda/camvla/seed1/train/policy.pt
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
-    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed1/eval_after/results.json
+    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed1/run.json
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_camvla_seed2
     run: bc.py env=Lift policy=camvla "seeds=[0,1,2]" eval.episodes=20 out_root=outputs/competence eval.progress=false
@@ -41,7 +43,7 @@ jobs:
       ppo_finetune.py env=Lift action_frame=camera seed=2 init=outputs/competence/Lift_Panda/camvla/seed2/train/policy.pt
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
-    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed2/eval_after/results.json
+    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed2/run.json
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_baseline_seed0
     run: bc.py env=Lift policy=baseline "seeds=[0]" eval.episodes=20 out_root=outputs/competence eval.progress=false
@@ -75,7 +77,7 @@ jobs:
       ppo_finetune.py env=Lift action_frame=base seed=0 init=outputs/competence/Lift_Panda/baseline/seed0/train/policy.pt
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
-    done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed0/eval_after/results.json
+    done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed0/run.json
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_baseline_seed1
     run: bc.py env=Lift policy=baseline "seeds=[0,1]" eval.episodes=20 out_root=outputs/competence eval.progress=false
@@ -90,14 +92,14 @@ jobs:
       ppo_finetune.py env=Lift action_frame=base seed=1 init=outputs/competence/Lift_Panda/baseline/seed1/train/policy.pt
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
-    done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed1/eval_after/results.json
+    done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed1/run.json
     env: {OMP_NUM_THREADS: "1"}
   - name: ppo_base_seed2
     run: >-
       ppo_finetune.py env=Lift action_frame=base seed=2 init=outputs/competence/Lift_Panda/baseline/seed2/train/policy.pt
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
-    done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed2/eval_after/results.json
+    done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed2/run.json
     env: {OMP_NUM_THREADS: "1"}
   # The camera-frame goal (failures halved) sat at the edge with 3 seeds: 0.41x seen, 0.53x unseen on
   # the test grid; the training-view curves are flat from ~75k env steps, so a longer budget is not the
@@ -116,7 +118,7 @@ jobs:
       ppo_finetune.py env=Lift action_frame=camera seed=3 init=outputs/competence/Lift_Panda/camvla/seed3/train/policy.pt
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
-    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed3/eval_after/results.json
+    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed3/run.json
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_camvla_seed4
     run: >-
@@ -130,7 +132,7 @@ jobs:
       ppo_finetune.py env=Lift action_frame=camera seed=4 init=outputs/competence/Lift_Panda/camvla/seed4/train/policy.pt
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
-    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed4/eval_after/results.json
+    done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed4/run.json
     env: {OMP_NUM_THREADS: "1"}
   # The from-scratch reference last: its actor is the whole image network, run and updated every step
   # (no chunks), ~7 env steps/s here (8,192 steps in ~20 min on 2026-12-21), so 200k steps are ~8 h,
@@ -142,5 +144,5 @@ jobs:
       ppo_finetune.py env=Lift action_frame=base seed=0 init=none
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
-    done: outputs/ppo/Lift_Panda/base_scratch_hardviews/seed0/eval_after/results.json
+    done: outputs/ppo/Lift_Panda/base_scratch_hardviews/seed0/run.json
     env: {OMP_NUM_THREADS: "1"}
