@@ -124,15 +124,19 @@ def _check_task(task: str, where: str) -> None:
         raise ValueError(f"failure_modes measures the grasp of {sorted(GRASPED)}; {where} is {task!r}")
 
 
+def grasped(rs) -> Grasped:
+    """The GRASPED entry of a robosuite env (its task class, under any subclass the env factory made)."""
+    task = next((c.__name__ for c in type(rs).__mro__ if c.__name__ in GRASPED), type(rs).__name__)
+    _check_task(task, "this env")
+    return GRASPED[task]
+
+
 class GraspProbe:
     """An ``on_step`` probe of :func:`evaluation.rollout`: grasped object, gripper, first grasp."""
 
     def __init__(self, env):
         rs = env.unwrapped.rs_env
-        # robosuite's task class, under the subclass the env factory may have made of it
-        task = next((c.__name__ for c in type(rs).__mro__ if c.__name__ in GRASPED), type(rs).__name__)
-        _check_task(task, "this env")
-        self.spec = GRASPED[task]
+        self.spec = grasped(rs)
         self.rs, self.body = rs, self.spec.body(rs)
         self.site = rs.robots[0].eef_site_id["right"]
         reach = self.spec.reach_site

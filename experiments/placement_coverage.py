@@ -4,7 +4,7 @@ the nearest demo placements (a diagnostic).
 A placement is a reset seed: with shared placements (the test grid) episode j of every view starts
 from the same one, which then has a success rate over the views; with distinct placements (the
 selection rollouts) each episode is its own placement, a success or a failure. This script puts the
-grasped object (``failure_modes.GRASPED``: Lift's cube, Stack's red cube, PickPlaceCan's can,
+grasped object (``failure_modes.grasped``: Lift's cube, Stack's red cube, PickPlaceCan's can,
 NutAssemblySquare's square nut) where each test placement and each demo starts and measures, in the
 table plane, the mean distance from a test placement to its ``k`` nearest demo placements. A policy
 limited by the demos' coverage of the placements fails more the farther a placement is from them;
@@ -36,17 +36,14 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from failure_modes import GRASPED  # noqa: E402
+from failure_modes import grasped  # noqa: E402
 
 log = logging.getLogger("placement_coverage")
 
 
 def _grasped_body(env) -> int:
     rs = env.unwrapped.rs_env
-    task = next((c.__name__ for c in type(rs).__mro__ if c.__name__ in GRASPED), type(rs).__name__)
-    if task not in GRASPED:
-        raise ValueError(f"placement_coverage knows the grasped object of {sorted(GRASPED)}, not of {task!r}")
-    return GRASPED[task].body(rs)
+    return grasped(rs).body(rs)
 
 
 def demo_placements(demo_path: str | os.PathLike) -> np.ndarray:
@@ -91,18 +88,6 @@ def nearest_distances(test_xy: np.ndarray, demo_xy: np.ndarray, k: int) -> np.nd
     return np.sort(d, axis=1)[:, : int(k)].mean(axis=1)
 
 
-def _ranks(x: np.ndarray) -> np.ndarray:
-    """Average ranks (ties share their mean rank)."""
-    x = np.asarray(x, float)
-    order = np.argsort(x, kind="mergesort")
-    ranks = np.empty(len(x))
-    ranks[order] = np.arange(len(x), dtype=float)
-    for value in np.unique(x):
-        tie = x == value
-        ranks[tie] = ranks[tie].mean()
-    return ranks
-
-
 def correlations(success: np.ndarray, distance: np.ndarray, permutations: int = 20000, seed: int = 0) -> dict:
     """Pearson's r, Spearman's rho and the two-sided permutation p of rho (shuffling success)."""
     success, distance = np.asarray(success, float), np.asarray(distance, float)
@@ -110,7 +95,9 @@ def correlations(success: np.ndarray, distance: np.ndarray, permutations: int = 
         raise ValueError(f"need >= 3 paired values, got {len(success)} and {len(distance)}")
     if np.ptp(success) == 0 or np.ptp(distance) == 0:
         return {"pearson_r": None, "spearman_rho": None, "p_value": None, "n": len(success)}
-    rs, rd = _ranks(success), _ranks(distance)
+    from scipy.stats import rankdata
+
+    rs, rd = rankdata(success), rankdata(distance)  # ties share their mean rank
     rho = float(np.corrcoef(rs, rd)[0, 1])
     rng = np.random.default_rng(seed)
     null = np.array([np.corrcoef(rng.permutation(rs), rd)[0, 1] for _ in range(int(permutations))])
