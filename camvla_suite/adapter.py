@@ -118,9 +118,9 @@ class RobosuiteAdapter(gym.Env):
         spaces[PROPRIO_KEY] = gym.spaces.Box(-np.inf, np.inf, (6 + n_grip,), np.float32)
         #: Named slices of ``obs["object"]`` (robosuite's object observables, e.g. ``SquareNut_quat``:
         #: quaternions are x, y, z, w); empty without ``object_obs``.
-        self.object_slices: dict[str, slice] = self._object_layout() if self.object_obs else {}
+        self.object_slices: dict[str, slice] = self.object_layout() if self.object_obs else {}
         if self.object_obs:
-            spaces[OBJECT_KEY] = gym.spaces.Box(-np.inf, np.inf, self._object_state().shape, np.float32)
+            spaces[OBJECT_KEY] = gym.spaces.Box(-np.inf, np.inf, self.object_state().shape, np.float32)
         self.observation_space = gym.spaces.Dict(spaces)
         #: False for a tool without gripper dof (Wipe): the action's last entry is then ignored.
         self.has_gripper_action = rs_env.action_dim == 7
@@ -263,7 +263,7 @@ class RobosuiteAdapter(gym.Env):
             obs[IMAGE_KEY if i == 0 else f"{IMAGE_KEY}_{name}"] = self._last_images[name]
         obs[PROPRIO_KEY] = self._proprio()
         if self.object_obs:
-            obs[OBJECT_KEY] = self._object_state().astype(np.float32)
+            obs[OBJECT_KEY] = self.object_state().astype(np.float32)
         return obs
 
     def _proprio(self) -> np.ndarray:
@@ -275,12 +275,14 @@ class RobosuiteAdapter(gym.Env):
         idx = self._robot._ref_gripper_joint_pos_indexes.get(self._arm)
         return np.array(self.sim.data.qpos[idx] if idx is not None else [], dtype=np.float64)
 
-    def _object_state(self) -> np.ndarray:
+    def object_state(self) -> np.ndarray:
+        """The task's privileged object state now, float64 in robosuite's ``object-state`` layout
+        (:meth:`object_layout`), whether or not ``obs`` carries it."""
         # Recomputed from the current (forwarded) state, like the images; no cameras are involved.
         rs_obs = self.rs_env._get_observations(force_update=True)
         return np.asarray(rs_obs.get("object-state", np.zeros(0)), dtype=np.float64)
 
-    def _object_layout(self) -> dict[str, slice]:
+    def object_layout(self) -> dict[str, slice]:
         """Where each object observable sits in robosuite's ``object-state``: the enabled, active
         observables of modality "object", in the order robosuite concatenates them."""
         rs = self.rs_env

@@ -37,6 +37,13 @@ camera, not its direction. The final object position (``final_pos``, world m) an
 the largest angle from its orientation then): a scripted expert holds it within 2 deg, so a policy
 that turns further is off its demos (PickPlaceCan's state policy: see docs/competence.md).
 
+For a BC policy with an auxiliary object head (``policy.aux_object``, the recipe's default) each
+episode also records what the image features believed (``perception``): at every new chunk, the
+head's estimate of the object's position and of the object relative to the hand against the
+simulator's, on the observation the chunk is decided on; ``at_grasp`` is the last chunk before the
+first grasp. A policy that closes the gripper 4 cm from the object while its head puts the object
+in the hand was misled by what it saw; one whose head saw the 4 cm did not act on it.
+
 Usage:
     python experiments/failure_modes.py --results <eval_dir>/results.json --policy <run>/train/policy.pt
     python experiments/failure_modes.py --results <ppo run>/eval_after/results.json --ppo-run <ppo run>
@@ -103,18 +110,25 @@ class Grasped:
     at_goal: str = "not_released"  # the class of a lifted object that failed where ``placed``
     reach_site: Callable | None = None  # rs -> the site the gripper must reach (the body's origin if None)
     final: Callable | None = None  # (rs, body id) -> measures of the episode's end
+    # robosuite's observables of the object's position and of it relative to the hand (object-state)
+    observables: tuple[str, str] = ("", "")
 
 
 GRASPED = {
-    "Lift": Grasped(lambda rs: rs.cube_body_id),
-    "Stack": Grasped(lambda rs: rs.cubeA_body_id),
-    "PickPlaceCan": Grasped(lambda rs: rs.obj_body_id["Can"], lambda rs, pos: not rs.not_in_bin(pos, rs.object_id)),
+    "Lift": Grasped(lambda rs: rs.cube_body_id, observables=("cube_pos", "gripper_to_cube_pos")),
+    "Stack": Grasped(lambda rs: rs.cubeA_body_id, observables=("cubeA_pos", "gripper_to_cubeA")),
+    "PickPlaceCan": Grasped(
+        lambda rs: rs.obj_body_id["Can"],
+        lambda rs, pos: not rs.not_in_bin(pos, rs.object_id),
+        observables=("Can_pos", "Can_to_robot0_eef_pos"),
+    ),
     "NutAssemblySquare": Grasped(
         lambda rs: rs.obj_body_id[rs.nuts[rs.nut_id].name],
         lambda rs, pos: bool(np.all(np.abs(pos[:2] - rs.sim.data.body_xpos[rs.peg1_body_id][:2]) < 0.03)),
         at_goal="at_peg",
         reach_site=lambda rs: rs.nuts[rs.nut_id].important_sites["handle"],
         final=peg_errors,
+        observables=("SquareNut_pos", "SquareNut_to_robot0_eef_pos"),
     ),
 }
 
@@ -132,9 +146,15 @@ def grasped(rs) -> Grasped:
 
 
 class GraspProbe:
-    """An ``on_step`` probe of :func:`evaluation.rollout`: grasped object, gripper, first grasp."""
+    """An ``on_step`` probe of :func:`evaluation.rollout`: grasped object, gripper, first grasp.
 
-    def __init__(self, env):
+    Given a policy with an auxiliary object head (``policy.aux_object``), it also reads what the
+    image features believe at every new chunk: the head's estimate of the object's position and of
+    the object relative to the hand, against the simulator's, on the observation the chunk is
+    decided on (``perception``).
+    """
+
+    def __init__(self, env, policy=None):
         rs = env.unwrapped.rs_env
         self.spec = grasped(rs)
         self.rs, self.body = rs, self.spec.body(rs)
@@ -148,6 +168,11 @@ class GraspProbe:
         self.grasp = None
         self.R_grasp, self.hand_turn = None, 0.0
         self.t = 0
+        self.policy = policy if getattr(policy, "object_head", None) is not None else None
+        self.perception: list[dict[str, float]] = []
+        if self.policy is not None:
+            layout = env.unwrapped.object_layout()
+            self.pos_slice, self.rel_slice = (layout[name] for name in self.spec.observables)
 
     def cube(self) -> np.ndarray:
         """The grasped object's position (world, m)."""
@@ -180,6 +205,36 @@ class GraspProbe:
                 "depth_cm": 100 * depth,
                 "lateral_cm": float(100 * np.linalg.norm(offset - depth * ray)),
             }
+        if self.policy is not None and self.policy.reads_next_image():  # obs starts the next chunk
+            self._perceive(env, obs)
+
+    def _perceive(self, env, obs) -> None:
+        truth, estimate = env.unwrapped.object_state(), self.policy.predict_object_state(obs)
+        rel, pos = self.rel_slice, self.pos_slice
+        self.perception.append(
+            {
+                "step": self.t,  # the observation after this many steps
+                "dist_cm": float(100 * np.linalg.norm(truth[rel])),
+                "estimated_dist_cm": float(100 * np.linalg.norm(estimate[rel])),
+                "rel_err_cm": float(100 * np.linalg.norm(estimate[rel] - truth[rel])),
+                "pos_err_cm": float(100 * np.linalg.norm(estimate[pos] - truth[pos])),
+            }
+        )
+
+    def perception_summary(self) -> dict | None:
+        """The head against the simulator: at the last chunk decided before the first grasp
+        (``at_grasp``, None if the grasp came in the first chunk), mean errors on the approach (the
+        chunks before it; the whole episode without a grasp), and the trace of every chunk."""
+        if self.policy is None:
+            return None
+        end = self.grasp["step"] if self.grasp else self.t + 1
+        approach = [p for p in self.perception if p["step"] < end]
+        return {
+            "at_grasp": approach[-1] if approach and self.grasp else None,
+            "approach_rel_err_cm": float(np.mean([p["rel_err_cm"] for p in approach])) if approach else None,
+            "approach_pos_err_cm": float(np.mean([p["pos_err_cm"] for p in approach])) if approach else None,
+            "trace": self.perception,
+        }
 
     def classify(self, success: bool) -> str:
         if success:
@@ -240,7 +295,7 @@ def replay(args) -> list[dict]:
     rows = []
     bar = progress(len(wanted), desc="replay", unit="episode")
     for e in wanted:
-        probe = GraspProbe(env)
+        probe = GraspProbe(env, policy)
         out = rollout(
             env,
             policy,
@@ -267,6 +322,7 @@ def replay(args) -> list[dict]:
                 "final_dist_cm": None if probe.final_dist is None else 100 * probe.final_dist,
                 "hand_turn_deg": probe.hand_turn if probe.R_grasp is not None else None,
                 "grasp": probe.grasp,
+                "perception": probe.perception_summary(),
                 **probe.final_measures(),
             }
         )
@@ -278,6 +334,30 @@ def replay(args) -> list[dict]:
 def _mean(values) -> str:
     values = [v for v in values if v is not None]
     return f"{np.mean(values):.1f} ({len(values)})" if values else "-"
+
+
+def perception_markdown(rows: list[dict]) -> list[str]:
+    """What the auxiliary head believed per class: at the chunk decided before the first grasp, and
+    on the approach (means over episodes)."""
+    lines = [
+        "The policy's auxiliary object head against the simulator, on the observation each chunk was"
+        " decided on (at the grasp: the last chunk before the first grasp):",
+        "",
+        "| class | episodes | object to hand at the grasp: true cm | head's estimate cm | head's error there cm "
+        "| head's hand-to-object error on the approach cm | head's object position error on the approach cm |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for c in columns(rows):
+        sel = [r["perception"] for r in rows if r["class"] == c and r.get("perception")]
+        if not sel:
+            continue
+        at = [p["at_grasp"] for p in sel if p["at_grasp"]]
+        lines.append(
+            f"| {c} | {len(sel)} | {_mean(a['dist_cm'] for a in at)} | {_mean(a['estimated_dist_cm'] for a in at)} "
+            f"| {_mean(a['rel_err_cm'] for a in at)} | {_mean(p['approach_rel_err_cm'] for p in sel)} "
+            f"| {_mean(p['approach_pos_err_cm'] for p in sel)} |"
+        )
+    return lines
 
 
 def summary_markdown(rows: list[dict], source: str) -> str:
@@ -307,6 +387,8 @@ def summary_markdown(rows: list[dict], source: str) -> str:
         if nut:
             line += f" {_mean(r.get('peg_xy_cm') for r in sel)} | {_mean(r.get('yaw_err_deg') for r in sel)} |"
         lines.append(line)
+    if any(r.get("perception") for r in rows):
+        lines += [""] + perception_markdown(rows)
     lines += ["", "Per view (azimuth deg): episodes by class, mean first-grasp depth offset cm", ""]
     lines += ["| azimuth | " + " | ".join(shown) + " | depth cm |", "|---" * (len(shown) + 2) + "|"]
     for az in sorted({r["azimuth_deg"] for r in rows}):

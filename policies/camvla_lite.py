@@ -662,6 +662,32 @@ class CamVLALite(nn.Module):
                 raise ValueError(f"obs['image'] must be uint8 (H, W, 3), got {out['image'].dtype} {out['image'].shape}")
         return out
 
+    def _batch_of_one(self, inputs: Mapping[str, np.ndarray]) -> dict[str, Any]:
+        """A batch of one from :meth:`_observation`'s inputs and the current instruction."""
+        if self.instruction is None:
+            raise RuntimeError("no instruction: call reset(instruction=...) or set policy.instruction first")
+        batch: dict[str, Any] = {k: torch.from_numpy(v)[None] for k, v in inputs.items() if k != "image"}
+        if "image" in inputs:
+            batch["image"] = torch.from_numpy(np.ascontiguousarray(inputs["image"].transpose(2, 0, 1)))[None]
+        return {**batch, "instruction": [self.instruction]}
+
+    @torch.no_grad()
+    def predict_object_state(self, obs: Mapping[str, Any]) -> np.ndarray:
+        """The auxiliary head's estimate (``policy.aux_object``) of the task's object state, in
+        robosuite's ``object-state`` layout, from an env observation: float64 (object_dim,).
+
+        A diagnostic of what the image features know (``experiments/failure_modes.py`` compares it
+        with the simulator along closed-loop episodes); the actions do not read it, and calling it
+        changes nothing of the policy's state.
+
+        Raises:
+            RuntimeError: the policy has no auxiliary object head.
+        """
+        if self.object_head is None:
+            raise RuntimeError(f"the policy has no auxiliary object head (config.aux_object={self.config.aux_object})")
+        normalised = self._network(self._batch_of_one(self._observation(obs)), augment=False)["object"]
+        return (normalised * self.object_std + self.object_mean)[0].double().cpu().numpy()
+
     def _pass_for(self, obs: Mapping[str, Any], new_chunk: bool = False) -> dict[str, Any]:
         """The network's outputs for ``obs``: the cached pass if it was run on this very
         observation (same image and proprio bytes, same instruction), else a new pass, cached.
@@ -681,12 +707,7 @@ class CamVLALite(nn.Module):
             and all(np.array_equal(last["inputs"][k], v) for k, v in inputs.items())
         ):
             return last
-        if self.instruction is None:
-            raise RuntimeError("no instruction: call reset(instruction=...) or set policy.instruction first")
-        batch = {k: torch.from_numpy(v)[None] for k, v in inputs.items() if k != "image"}
-        if "image" in inputs:
-            batch["image"] = torch.from_numpy(np.ascontiguousarray(inputs["image"].transpose(2, 0, 1)))[None]
-        out = self.predict({**batch, "instruction": [self.instruction]})
+        out = self.predict(self._batch_of_one(inputs))
         # Copies: an env may reuse its observation buffers in place.
         self._last_pass = {
             "inputs": {k: v.copy() for k, v in inputs.items()},

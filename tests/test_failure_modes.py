@@ -78,6 +78,45 @@ def test_hand_turn_is_measured_from_the_first_grasp():
     env.close()
 
 
+class BiasedHead:
+    """A stand-in for a policy with an object head: the simulator's object state, 2 cm off in x, read
+    on every other step (a chunk of 2)."""
+
+    object_head = True
+
+    def __init__(self, env):
+        self.env, self.calls = env, 0
+
+    def reads_next_image(self) -> bool:
+        self.calls += 1
+        return self.calls % 2 == 0
+
+    def predict_object_state(self, obs) -> np.ndarray:
+        state = self.env.unwrapped.object_state().copy()
+        layout = self.env.unwrapped.object_layout()
+        state[layout["gripper_to_cube_pos"].start] += 0.02
+        state[layout["cube_pos"].start] += 0.02
+        return state
+
+
+def test_perception_compares_the_head_with_the_simulator_at_each_chunk_before_the_grasp():
+    env = EnvSpec("Lift").make(camera="agentview", image_size=32)
+    env.reset(seed=0)
+    probe = failure_modes.GraspProbe(env, BiasedHead(env))
+    move, close = np.r_[0.3, np.zeros(6)], np.r_[np.zeros(6), 1.0]
+    for action in [move] * 5 + [close]:
+        probe(env, action, *env.step(action)[::4])
+    summary = probe.perception_summary()
+    assert [p["step"] for p in summary["trace"]] == [2, 4, 6]
+    assert summary["at_grasp"]["step"] == 4  # the last chunk decided before the grasp at step 6
+    assert summary["approach_rel_err_cm"] == pytest.approx(2.0) and summary["approach_pos_err_cm"] == pytest.approx(2.0)
+    rs = env.unwrapped.rs_env  # the true distance is the hand's to the cube, as the probe measures it
+    eef, cube = rs.sim.data.site_xpos[probe.site], rs.sim.data.body_xpos[rs.cube_body_id]
+    assert summary["trace"][-1]["dist_cm"] == pytest.approx(100 * np.linalg.norm(eef - cube), abs=1e-3)
+    assert failure_modes.GraspProbe(env).perception_summary() is None  # no head, no perception
+    env.close()
+
+
 def test_nut_over_its_peg_but_not_down_is_at_peg_and_its_heading_error_folds_at_90_deg():
     env = EnvSpec("NutAssemblySquare").make(camera=None)
     env.reset(seed=0)

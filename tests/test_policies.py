@@ -765,6 +765,17 @@ def test_auxiliary_object_loss_trains_the_image_pathway_only_in_training():
     policy.eval().reset(instruction=INSTRUCTIONS[0])
     action = policy.select_action({"image": np.zeros((24, 24, 3), np.uint8), "proprio": np.zeros(8, np.float32)})
     assert action.shape == (7,)
+    # the head's de-normalised estimate from an env observation, as training's batch path computes it
+    policy.object_mean.fill_(2.0), policy.object_std.fill_(3.0)
+    obs = {"image": np.full((24, 24, 3), 7, np.uint8), "proprio": np.ones(8, np.float32)}
+    image = torch.from_numpy(obs["image"].transpose(2, 0, 1).copy())[None]
+    batch_one = {"image": image, "proprio": torch.ones(1, 8), "instruction": [INSTRUCTIONS[0]]}
+    expected = policy._network(batch_one, augment=False)["object"][0].double() * 3.0 + 2.0
+    queued = len(policy._queue)
+    np.testing.assert_allclose(policy.predict_object_state(obs), expected.detach().numpy(), rtol=1e-6)
+    assert len(policy._queue) == queued  # a diagnostic: the action queue is untouched
+    with pytest.raises(RuntimeError, match="no auxiliary object head"):
+        CamVLALite(tiny("baseline")).eval().predict_object_state(obs)
     with pytest.raises(ValueError, match=r"aux_object=0.5 regresses the object state.*object_dim >= 1.*got 0"):
         CamVLALite(PolicyConfig.baseline(aux_object=0.5))  # the width comes from the data
     with pytest.raises(ValueError, match=r"aux_object=0.5 .* needs observation='image', got 'state'"):
