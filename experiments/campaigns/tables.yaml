@@ -1,9 +1,11 @@
 # Issue 13: the paper's tables at full size on the competent recipe, every run in outputs/competence
 # (Lift's baseline and CamVLA seeds come from ppo_lift.yaml, which trains them for PPO). Ordered so
 # that each table's gate comes first: the privileged-state bound per task (3 seeds, 5k steps, the
-# canonical view), then the single-task image policies seed by seed (CamVLA first: its >= 70% gate on
-# the training views decides whether a task keeps the 12k-step recipe), then density (Lift, then Stack),
-# feature source and pose on Lift, then the multi-task policies. The pages: python experiments/report.py --bc outputs/competence --out reports
+# canonical view), then each task's CamVLA seed 0 (its >= 70% gate on the training views decides
+# whether the task keeps the 12k-step recipe), then the rows whose recipe is settled: Door's seeds,
+# density and feature source / pose on Lift; then Stack's and PickPlaceCan's seeds (both near their
+# gate: their failures are the image features' localisation, docs/competence.md, so a recipe change
+# there stays open until diag_ppc.yaml decides), NutAssemblySquare, density on Stack, multi-task. The pages: python experiments/report.py --bc outputs/competence --out reports
 #   python experiments/campaign.py experiments/campaigns/tables.yaml [--status]
 # minutes: a job's wall time with the 2 cores to itself (fp32), estimated from the Lift runs. Every job
 # carries over: an unfinished BC training's checkpoint and best snapshot are archived (archive.py),
@@ -67,18 +69,6 @@ jobs:
     done: outputs/competence/Door_Panda/baseline/seed0/run.json
     after: [camvla_Door_seed0]
     minutes: 130
-  - name: camvla_Stack_seed1
-    run: >-
-      bc.py env=Stack policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Stack_Panda/camvla/seed1/run.json
-    after: [camvla_Stack_seed0]
-    minutes: 150
-  - name: baseline_Stack_seed1
-    run: >-
-      bc.py env=Stack policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Stack_Panda/baseline/seed1/run.json
-    after: [camvla_Stack_seed0]
-    minutes: 130
   - name: camvla_Door_seed1
     run: >-
       bc.py env=Door policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
@@ -91,18 +81,6 @@ jobs:
     done: outputs/competence/Door_Panda/baseline/seed1/run.json
     after: [camvla_Door_seed0]
     minutes: 130
-  - name: camvla_Stack_seed2
-    run: >-
-      bc.py env=Stack policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Stack_Panda/camvla/seed2/run.json
-    after: [camvla_Stack_seed0]
-    minutes: 150
-  - name: baseline_Stack_seed2
-    run: >-
-      bc.py env=Stack policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Stack_Panda/baseline/seed2/run.json
-    after: [camvla_Stack_seed0]
-    minutes: 130
   - name: camvla_Door_seed2
     run: >-
       bc.py env=Door policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
@@ -114,88 +92,6 @@ jobs:
       bc.py env=Door policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed2/run.json
     after: [camvla_Door_seed0]
-    minutes: 130
-  # PickPlaceCan's other image runs wait for experiments/campaigns/diag_ppc.yaml: seed 0 (100 demos)
-  # scored 66.2% on the test grid's training views, under the 70% gate, and its failures point at
-  # too few demo placements (docs/competence.md); camvla_n200 there decides the task's demo count
-  - name: baseline_PickPlaceCan_seed0
-    run: >-
-      bc.py env=PickPlaceCan policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/baseline/seed0/run.json
-    after: [camvla_PickPlaceCan_seed0]
-    minutes: 130
-  - name: camvla_PickPlaceCan_seed1
-    run: >-
-      bc.py env=PickPlaceCan policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/camvla/seed1/run.json
-    after: [camvla_PickPlaceCan_seed0]
-    minutes: 150
-  - name: baseline_PickPlaceCan_seed1
-    run: >-
-      bc.py env=PickPlaceCan policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/baseline/seed1/run.json
-    after: [camvla_PickPlaceCan_seed0]
-    minutes: 130
-  - name: camvla_PickPlaceCan_seed2
-    run: >-
-      bc.py env=PickPlaceCan policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/camvla/seed2/run.json
-    after: [camvla_PickPlaceCan_seed0]
-    minutes: 150
-  - name: baseline_PickPlaceCan_seed2
-    run: >-
-      bc.py env=PickPlaceCan policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/baseline/seed2/run.json
-    after: [camvla_PickPlaceCan_seed0]
-    minutes: 130
-  # NutAssemblySquare's state bound on its own recipe (docs/competence.md, NutAssemblySquare): the
-  # stock one (5k steps, 100 demos) scored 5.1% on the selection rollouts; 300 demos, the object
-  # quaternions as rotation matrices and a 512-wide net scored 87.3% +- 3.8 over 3 seeds at 50k steps
-  # (below the 90% gate; moved to outputs/diag_nut/.../state_wide50k_3seeds). Its validation loss was
-  # still falling: 0.014 at 50k, 0.0106 at 100k in the single 100k-step training (diag_nut's
-  # state_objmatrix100k_n300_wide), so 100k steps, snapshots at 50k and 100k. Its image policies
-  # after the other tasks' seeds.
-  - name: state_NutAssemblySquare
-    run: >-
-      bc.py env=NutAssemblySquare policy=state policy.object_rotation=matrix data.n_demos=300
-      "policy.hidden=[512,512]" "policy.head_hidden=[512]" train.steps=100000 train.select_every=50000
-      "eval.views=[0]" eval.episodes=100 "seeds=[0,1,2]" eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/state-custom_views/seed2/run.json
-    minutes: 90  # measured 92 min beside another job: per seed 23-25 min of training with two 39-rollout selections, 6-7 min of 100 test rollouts
-  - name: camvla_NutAssemblySquare_seed0
-    run: >-
-      bc.py env=NutAssemblySquare policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/camvla/seed0/run.json
-    minutes: 150
-  - name: baseline_NutAssemblySquare_seed0
-    run: >-
-      bc.py env=NutAssemblySquare policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/baseline/seed0/run.json
-    after: [camvla_NutAssemblySquare_seed0]
-    minutes: 130
-  - name: camvla_NutAssemblySquare_seed1
-    run: >-
-      bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/camvla/seed1/run.json
-    after: [camvla_NutAssemblySquare_seed0]
-    minutes: 150
-  - name: baseline_NutAssemblySquare_seed1
-    run: >-
-      bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/baseline/seed1/run.json
-    after: [camvla_NutAssemblySquare_seed0]
-    minutes: 130
-  - name: camvla_NutAssemblySquare_seed2
-    run: >-
-      bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/camvla/seed2/run.json
-    after: [camvla_NutAssemblySquare_seed0]
-    minutes: 150
-  - name: baseline_NutAssemblySquare_seed2
-    run: >-
-      bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/baseline/seed2/run.json
-    after: [camvla_NutAssemblySquare_seed0]
     minutes: 130
   - name: density_camvla_train30_seed0
     run: >-
@@ -309,6 +205,152 @@ jobs:
       bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger/seed2/run.json
     minutes: 30
+  - name: camvla_fused_seed0
+    run: >-
+      bc.py env=Lift policy=camvla policy.geo_features=fused "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-fused/seed0/run.json
+    minutes: 135
+  - name: camvla_detach_seed0
+    run: >-
+      bc.py env=Lift policy=camvla policy.geo_detach=true "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-detach/seed0/run.json
+    minutes: 135
+  - name: camvla_fused_detach_seed0
+    run: >-
+      bc.py env=Lift policy=camvla policy.geo_features=fused policy.geo_detach=true "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-fused-detach/seed0/run.json
+    minutes: 135
+  - name: camvla_rotonly_seed0
+    run: >-
+      bc.py env=Lift policy=camvla policy.geo_rotation_only=true "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-rotonly/seed0/run.json
+    minutes: 135
+  - name: camvla_fused_seed1
+    run: >-
+      bc.py env=Lift policy=camvla policy.geo_features=fused "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-fused/seed1/run.json
+    minutes: 135
+  - name: camvla_detach_seed1
+    run: >-
+      bc.py env=Lift policy=camvla policy.geo_detach=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-detach/seed1/run.json
+    minutes: 135
+  - name: camvla_fused_detach_seed1
+    run: >-
+      bc.py env=Lift policy=camvla policy.geo_features=fused policy.geo_detach=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-fused-detach/seed1/run.json
+    minutes: 135
+  - name: camvla_rotonly_seed1
+    run: >-
+      bc.py env=Lift policy=camvla policy.geo_rotation_only=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-rotonly/seed1/run.json
+    minutes: 135
+  - name: camvla_Stack_seed1
+    run: >-
+      bc.py env=Stack policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla/seed1/run.json
+    after: [camvla_Stack_seed0]
+    minutes: 150
+  - name: baseline_Stack_seed1
+    run: >-
+      bc.py env=Stack policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/baseline/seed1/run.json
+    after: [camvla_Stack_seed0]
+    minutes: 130
+  - name: camvla_Stack_seed2
+    run: >-
+      bc.py env=Stack policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/camvla/seed2/run.json
+    after: [camvla_Stack_seed0]
+    minutes: 150
+  - name: baseline_Stack_seed2
+    run: >-
+      bc.py env=Stack policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Stack_Panda/baseline/seed2/run.json
+    after: [camvla_Stack_seed0]
+    minutes: 130
+  # PickPlaceCan's other image runs wait for experiments/campaigns/diag_ppc.yaml: seed 0 (100 demos)
+  # scored 66.2% on the test grid's training views, under the 70% gate, and its failures point at
+  # too few demo placements (docs/competence.md); camvla_n200 there decides the task's demo count
+  - name: baseline_PickPlaceCan_seed0
+    run: >-
+      bc.py env=PickPlaceCan policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/baseline/seed0/run.json
+    after: [camvla_PickPlaceCan_seed0]
+    minutes: 130
+  - name: camvla_PickPlaceCan_seed1
+    run: >-
+      bc.py env=PickPlaceCan policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/camvla/seed1/run.json
+    after: [camvla_PickPlaceCan_seed0]
+    minutes: 150
+  - name: baseline_PickPlaceCan_seed1
+    run: >-
+      bc.py env=PickPlaceCan policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/baseline/seed1/run.json
+    after: [camvla_PickPlaceCan_seed0]
+    minutes: 130
+  - name: camvla_PickPlaceCan_seed2
+    run: >-
+      bc.py env=PickPlaceCan policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/camvla/seed2/run.json
+    after: [camvla_PickPlaceCan_seed0]
+    minutes: 150
+  - name: baseline_PickPlaceCan_seed2
+    run: >-
+      bc.py env=PickPlaceCan policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/baseline/seed2/run.json
+    after: [camvla_PickPlaceCan_seed0]
+    minutes: 130
+  # NutAssemblySquare's state bound on its own recipe (docs/competence.md, NutAssemblySquare): the
+  # stock one (5k steps, 100 demos) scored 5.1% on the selection rollouts; 300 demos, the object
+  # quaternions as rotation matrices and a 512-wide net scored 87.3% +- 3.8 over 3 seeds at 50k steps
+  # (below the 90% gate; moved to outputs/diag_nut/.../state_wide50k_3seeds). Its validation loss was
+  # still falling: 0.014 at 50k, 0.0106 at 100k in the single 100k-step training (diag_nut's
+  # state_objmatrix100k_n300_wide), so 100k steps, snapshots at 50k and 100k. Its image policies
+  # after the other tasks' seeds.
+  - name: state_NutAssemblySquare
+    run: >-
+      bc.py env=NutAssemblySquare policy=state policy.object_rotation=matrix data.n_demos=300
+      "policy.hidden=[512,512]" "policy.head_hidden=[512]" train.steps=100000 train.select_every=50000
+      "eval.views=[0]" eval.episodes=100 "seeds=[0,1,2]" eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/state-custom_views/seed2/run.json
+    minutes: 90  # measured 92 min beside another job: per seed 23-25 min of training with two 39-rollout selections, 6-7 min of 100 test rollouts
+  - name: camvla_NutAssemblySquare_seed0
+    run: >-
+      bc.py env=NutAssemblySquare policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/camvla/seed0/run.json
+    minutes: 150
+  - name: baseline_NutAssemblySquare_seed0
+    run: >-
+      bc.py env=NutAssemblySquare policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/baseline/seed0/run.json
+    after: [camvla_NutAssemblySquare_seed0]
+    minutes: 130
+  - name: camvla_NutAssemblySquare_seed1
+    run: >-
+      bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/camvla/seed1/run.json
+    after: [camvla_NutAssemblySquare_seed0]
+    minutes: 150
+  - name: baseline_NutAssemblySquare_seed1
+    run: >-
+      bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/baseline/seed1/run.json
+    after: [camvla_NutAssemblySquare_seed0]
+    minutes: 130
+  - name: camvla_NutAssemblySquare_seed2
+    run: >-
+      bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/camvla/seed2/run.json
+    after: [camvla_NutAssemblySquare_seed0]
+    minutes: 150
+  - name: baseline_NutAssemblySquare_seed2
+    run: >-
+      bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/baseline/seed2/run.json
+    after: [camvla_NutAssemblySquare_seed0]
+    minutes: 130
   # Tables 4-5 on the harder task (issue 13: Lift and one harder task): Stack, whose 15-deg rows are
   # Table 1's (CamVLA seed 0 at its 70% gate). Stack's 740-rollout evaluation takes ~30 min.
   - name: density_Stack_camvla_dagger_train15_seed0
@@ -425,46 +467,6 @@ jobs:
     done: outputs/competence/Stack_Panda/camvla_dagger-train45/seed2/run.json
     after: [density_Stack_camvla_train45_seed2]
     minutes: 35
-  - name: camvla_fused_seed0
-    run: >-
-      bc.py env=Lift policy=camvla policy.geo_features=fused "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-fused/seed0/run.json
-    minutes: 135
-  - name: camvla_detach_seed0
-    run: >-
-      bc.py env=Lift policy=camvla policy.geo_detach=true "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-detach/seed0/run.json
-    minutes: 135
-  - name: camvla_fused_detach_seed0
-    run: >-
-      bc.py env=Lift policy=camvla policy.geo_features=fused policy.geo_detach=true "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-fused-detach/seed0/run.json
-    minutes: 135
-  - name: camvla_rotonly_seed0
-    run: >-
-      bc.py env=Lift policy=camvla policy.geo_rotation_only=true "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-rotonly/seed0/run.json
-    minutes: 135
-  - name: camvla_fused_seed1
-    run: >-
-      bc.py env=Lift policy=camvla policy.geo_features=fused "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-fused/seed1/run.json
-    minutes: 135
-  - name: camvla_detach_seed1
-    run: >-
-      bc.py env=Lift policy=camvla policy.geo_detach=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-detach/seed1/run.json
-    minutes: 135
-  - name: camvla_fused_detach_seed1
-    run: >-
-      bc.py env=Lift policy=camvla policy.geo_features=fused policy.geo_detach=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-fused-detach/seed1/run.json
-    minutes: 135
-  - name: camvla_rotonly_seed1
-    run: >-
-      bc.py env=Lift policy=camvla policy.geo_rotation_only=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-rotonly/seed1/run.json
-    minutes: 135
   - name: multitask_camvla_seed0
     run: >-
       bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
