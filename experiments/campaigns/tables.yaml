@@ -270,8 +270,9 @@ jobs:
     after: [camvla_Stack_seed0]
     minutes: 130
   # PickPlaceCan's other image runs wait for experiments/campaigns/diag_ppc.yaml: seed 0 (100 demos)
-  # scored 66.2% on the test grid's training views, under the 70% gate, and its failures point at
-  # too few demo placements (docs/competence.md); camvla_n200 there decides the task's demo count
+  # scored 66.2% on the test grid's training views, under the 70% gate; its features misread where the
+  # can is (docs/competence.md). 200 demos did not help (65.4 vs 69.2%, p = 0.70); camvla_128px there
+  # decides the task's image size
   - name: baseline_PickPlaceCan_seed0
     run: >-
       bc.py env=PickPlaceCan policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
