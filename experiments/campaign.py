@@ -35,6 +35,11 @@ What the runner adds to the scripts' own resume:
   A job starts only once the jobs it names under ``after`` are done; a runner whose remaining jobs
   are all held, or wait on held ones, waits for them. So two runners of one file use both cores and
   never run a job twice, nor a job before what it needs.
+- **Shares the memory.** A job that states ``memory_gb`` (a BC run holds its rendered views in
+  memory: PickPlaceCan's 13 views of 100 demos are 3.9 GB at 84 px, 9.2 GB at 128 px) claims it while
+  it runs, and starts only while the machine's memory less 3 GB (:data:`RESERVE_GB`) minus what the
+  jobs of other runners, of any campaign, claim leaves room; meanwhile the runner takes the next job
+  that fits, or waits. Two such jobs side by side would otherwise be killed by the kernel.
 - **Fits the session** (``--until HH:MM``): a development machine can be replaced between sessions
   with nothing outside git left but the archive. With ``--until``, a job starts only if its ``minutes``
   (its wall time with the cores to itself, as the file states it) end before the deadline, or if it
@@ -57,6 +62,7 @@ Campaign file::
         minutes: 150                              # wall time alone on the machine (optional; --until)
         carries_over: false                       # true: resumable on a new machine (optional; --until)
         after: [bc_camvla_seed0]                  # jobs (earlier in the file) that must be done first (optional)
+        memory_gb: 9                              # peak resident memory it claims while it runs (optional)
 """
 
 from __future__ import annotations
@@ -81,13 +87,15 @@ import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 STATE = ROOT / "outputs" / "campaign"
-JOB_KEYS = {"name", "run", "done", "env", "minutes", "carries_over", "after"}
+JOB_KEYS = {"name", "run", "done", "env", "minutes", "carries_over", "after", "memory_gb"}
 FILE_KEYS = {"archive", "env", "jobs", "carries_over"}
 NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 #: seconds a job stopped at the deadline gets between SIGTERM and SIGKILL
 GRACE_S = 60.0
 #: seconds between looks at the jobs another runner holds
 WAIT_S = 60.0
+#: GB of the machine's memory never claimed by jobs (the OS, the runners, undeclared jobs)
+RESERVE_GB = 3.0
 
 
 @dataclass(frozen=True)
@@ -100,6 +108,7 @@ class Job:
     minutes: float | None = None  # expected wall time with the machine to itself
     carries_over: bool = False  # its resumable state is archived: a kill loses little, on any machine
     after: tuple[str, ...] = ()  # jobs that must be done before this one starts
+    memory_gb: float | None = None  # peak resident memory it claims while it runs (None: not counted)
 
     def is_done(self, root: Path) -> bool:
         return self.done is not None and (root / self.done).is_file()
@@ -171,6 +180,9 @@ def load_campaign(path: Path, scripts: Path = ROOT / "experiments") -> Campaign:
             raise ValueError(
                 f"{where} ({name}): after must list jobs named earlier in the file, got {entry.get('after')!r}"
             )
+        memory = entry.get("memory_gb")
+        if memory is not None and (isinstance(memory, bool) or not isinstance(memory, (int, float)) or not memory > 0):
+            raise ValueError(f"{where} ({name}): memory_gb must be a positive number, got {memory!r}")
         jobs.append(
             Job(
                 name,
@@ -181,6 +193,7 @@ def load_campaign(path: Path, scripts: Path = ROOT / "experiments") -> Campaign:
                 float(minutes) if minutes is not None else None,
                 carries_over,
                 tuple(map(str, after)),
+                float(memory) if memory is not None else None,
             )
         )
     archive = spec.get("archive") or []
@@ -266,7 +279,8 @@ def _holder(folder: Path, job: Job) -> int | None:
 
 
 def _hold(folder: Path, job: Job) -> bool:
-    """Take ``job`` for this runner: False if another live runner holds it."""
+    """Take ``job`` for this runner: False if another live runner holds it. A job with ``memory_gb``
+    also claims that memory (``running/<job>.memory``) until :func:`_release`."""
     path = folder / "running" / f"{job.name}.pid"
     path.parent.mkdir(parents=True, exist_ok=True)
     for _ in range(2):
@@ -276,6 +290,8 @@ def _hold(folder: Path, job: Job) -> bool:
             if _holder(folder, job) is not None:
                 return False
             continue  # a stale hold, removed: try again
+        if job.memory_gb is not None:
+            (folder / "running" / f"{job.name}.memory").write_text(f"{job.memory_gb:g}")
         with os.fdopen(fd, "w") as f:
             f.write(str(os.getpid()))
         return True
@@ -283,7 +299,33 @@ def _hold(folder: Path, job: Job) -> bool:
 
 
 def _release(folder: Path, job: Job) -> None:
+    (folder / "running" / f"{job.name}.memory").unlink(missing_ok=True)
     (folder / "running" / f"{job.name}.pid").unlink(missing_ok=True)
+
+
+def memory_claimed_gb(state: Path = STATE) -> float:
+    """The memory (GB) that jobs held by other live runners claim, over every campaign under ``state``."""
+    total = 0.0
+    for claim in state.glob("*/running/*.memory"):
+        try:
+            pid = int(claim.with_suffix(".pid").read_text().strip() or 0)
+            gb = float(claim.read_text().strip())
+        except (FileNotFoundError, ValueError):
+            continue
+        if pid and pid != os.getpid() and _alive(pid):
+            total += gb
+    return total
+
+
+def machine_memory_gb(meminfo: Path = Path("/proc/meminfo")) -> float | None:
+    """The machine's total memory in GB (``MemTotal``), None where /proc/meminfo is missing."""
+    try:
+        for line in meminfo.read_text().splitlines():
+            if line.startswith("MemTotal:"):
+                return int(line.split()[1]) / 1024**2
+    except OSError:
+        pass
+    return None
 
 
 def _signal_group(pid: int, sig: int) -> None:
@@ -357,11 +399,15 @@ def run_campaign(
     state: Path = STATE,
     only: set[str] | None = None,
     until: dt.datetime | None = None,
+    memory_gb: float | None = None,
 ) -> int:
     """Run the jobs that are not done, in order; 0 when all ran or were done, else the failing exit code.
 
     With ``until``, a job starts only if it fits before then (:meth:`Job.fits`); the running job is
-    stopped at ``until``; both end the run with 0 (see the module docstring).
+    stopped at ``until``; both end the run with 0 (see the module docstring). A job with
+    ``memory_gb`` starts only while that much of ``memory_gb`` (default: the machine's, less
+    :data:`RESERVE_GB`) is not claimed by jobs other runners hold; until then the runner takes the
+    next job that fits, or waits.
     """
     if only:
         missing = only - {j.name for j in campaign.jobs}
@@ -375,8 +421,12 @@ def run_campaign(
         if job.is_done(root):
             print(f"[campaign] {job.name}: done ({job.done}), skipped", flush=True)
     finished: set[str] = set()  # run by this runner now (a job without a done file counts as done after it)
+    if memory_gb is None:
+        total = machine_memory_gb()
+        memory_gb = None if total is None else total - RESERVE_GB
     while True:
-        job, waiting, blocked = _next_job(jobs, by_name, folder, root, finished)
+        free = None if memory_gb is None else memory_gb - memory_claimed_gb(state)
+        job, waiting, blocked = _next_job(jobs, by_name, folder, root, finished, free, memory_gb)
         left_s = (until - dt.datetime.now()).total_seconds() if until else None
         if job is None:
             if not waiting:
@@ -433,11 +483,19 @@ def run_campaigns(campaigns: list[Campaign], tree: Path, commit: str, root: Path
 
 
 def _next_job(
-    jobs: list[Job], by_name: dict[str, Job], folder: Path, root: Path, finished: set[str]
+    jobs: list[Job],
+    by_name: dict[str, Job],
+    folder: Path,
+    root: Path,
+    finished: set[str],
+    free_gb: float | None = None,
+    budget_gb: float | None = None,
 ) -> tuple[Job | None, str, str]:
-    """The first of ``jobs`` that is not done, not held by another runner and whose ``after`` jobs
-    are done. Else ``(None, waiting, blocked)``: the jobs other runners hold that the rest waits on,
-    and the jobs that wait on jobs this runner does not run (``--only``); both empty when all are done."""
+    """The first of ``jobs`` that is not done, not held by another runner, whose ``after`` jobs are
+    done and whose ``memory_gb`` fits in ``free_gb`` (None: memory not counted). Else ``(None,
+    waiting, blocked)``: what the rest waits on (jobs other runners hold, memory they claim), and the
+    jobs that cannot run here (after a job this runner does not run, ``--only``; more memory than
+    ``budget_gb``); both empty when all are done."""
 
     def done(job: Job) -> bool:
         return job.name in finished or job.is_done(root)
@@ -452,7 +510,14 @@ def _next_job(
             continue
         needs = [by_name[name] for name in job.after if not done(by_name[name])]
         if not needs:
-            return job, "", ""
+            gb = job.memory_gb
+            if gb is not None and budget_gb is not None and gb > budget_gb:
+                blocked.append(f"{job.name} (needs {gb:g} GB of memory; jobs get {budget_gb:.1f} here)")
+            elif gb is not None and free_gb is not None and gb > free_gb:
+                waiting.append(f"{job.name} (needs {gb:g} GB; {max(free_gb, 0.0):.1f} not claimed by other runners)")
+            else:
+                return job, "", ""
+            continue
         for need in needs:
             holder = _holder(folder, need)
             if holder is not None:

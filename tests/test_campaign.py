@@ -102,6 +102,7 @@ def test_a_job_that_exits_0_without_its_done_file_stops_the_queue(root: Path):
             "after must list jobs named earlier in the file, got ['b']",
         ),
         ([{"name": "a", "run": "job.py", "after": "a"}], {}, "after must list jobs named earlier in the file, got 'a'"),
+        ([{"name": "a", "run": "job.py", "memory_gb": -1}], {}, "memory_gb must be a positive number, got -1"),
     ],
 )
 def test_a_bad_campaign_file_names_the_bad_value(root: Path, jobs, extra, message):
@@ -381,3 +382,56 @@ def test_only_takes_one_file(root: Path, capsys):
     with pytest.raises(SystemExit):
         campaign.main([str(a), str(b), "--only", "x"])
     assert "--only takes one campaign file, got 2" in capsys.readouterr().err
+
+
+def test_a_job_starts_only_while_the_memory_it_claims_is_free_of_other_runners_claims(root: Path, monkeypatch):
+    import threading
+
+    monkeypatch.setattr(campaign, "WAIT_S", 0.2)
+    path = _file(
+        root,
+        [
+            {"name": "big", "run": "job.py out/big.json", "done": "out/big.json", "memory_gb": 9},
+            {"name": "small", "run": "job.py out/small.json", "done": "out/small.json", "memory_gb": 2},
+            {"name": "huge", "run": "job.py out/huge.json", "done": "out/huge.json", "memory_gb": 40},
+        ],
+    )
+    plan = campaign.load_campaign(path, scripts=root / "experiments")
+    state = root / "state"
+    other = _other_runner()  # another campaign's runner holds a 9 GB job
+    running = state / "other_plan" / "running"
+    running.mkdir(parents=True)
+    (running / "render.pid").write_text(str(other.pid))
+    (running / "render.memory").write_text("9")
+    assert campaign.memory_claimed_gb(state) == 9.0
+
+    def other_finishes():
+        campaign.time.sleep(1.5)
+        (running / "render.memory").unlink()
+        (running / "render.pid").unlink()
+        other.kill()
+
+    thread = threading.Thread(target=other_finishes)
+    thread.start()
+    try:  # 16 GB for jobs: big (9) waits for the other's 9 to be released, small (2) goes first
+        assert campaign.run_campaign(plan, tree=root, commit="x", root=root, state=state, memory_gb=16.0) == 0
+    finally:
+        thread.join()
+        other.kill()
+    records = [json.loads(line)["job"] for line in (state / "plan" / "jobs.jsonl").read_text().splitlines()]
+    assert records == ["small", "big"]  # huge never fits this machine: not run
+    assert not (root / "out" / "huge.json").exists()
+    assert not list((state / "plan" / "running").iterdir())  # claims are released with the holds
+    # a claim whose runner is gone counts for nothing
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (running / "x.pid").write_text(str(dead.pid))
+    (running / "x.memory").write_text("9")
+    assert campaign.memory_claimed_gb(state) == 0.0
+
+
+def test_machine_memory_is_read_from_meminfo(tmp_path: Path):
+    meminfo = tmp_path / "meminfo"
+    meminfo.write_text("MemTotal:       24683520 kB\nMemFree:         1000 kB\n")
+    assert campaign.machine_memory_gb(meminfo) == pytest.approx(23.54, abs=0.01)
+    assert campaign.machine_memory_gb(tmp_path / "missing") is None

@@ -31,11 +31,12 @@ jobs:
   - name: camvla_128px
     # more pixels per can (the failures are the features' misreading of where the can is, from the first
     # frames; at 84 px the can is ~4 px wide): 128 px, the paper profile's size; 100 demos as seed 0.
-    # Renders the 13 training views at 128 px first (~9 GB in memory to train: one such job at a time)
+    # Renders the 13 training views at 128 px first (9.2 GB of images in memory to train)
     run: >-
       bc.py env=PickPlaceCan policy=camvla policy.image_size=128 'seeds=[0]' name=camvla_128px
       "eval.views=[-90,-75,-60,-45,-30,-15,0,15,30,45,60,75,90]" eval.episodes=6 eval.seed=2500000
       eval.placements=distinct eval.videos=0 eval.progress=false out_root=outputs/diag_ppc
     done: outputs/diag_ppc/PickPlaceCan_Panda/camvla_128px/seed0/run.json
+    memory_gb: 12
     env: {OMP_NUM_THREADS: "1"}
     minutes: 240

@@ -15,6 +15,7 @@ jobs:
   - name: bc_camvla_seed0
     run: bc.py env=Lift policy=camvla "seeds=[0]" eval.episodes=20 out_root=outputs/competence eval.progress=false
     done: outputs/competence/Lift_Panda/camvla/seed0/run.json
+    memory_gb: 4
     minutes: 135
   - name: ppo_camera_seed0
     run: >-
@@ -22,10 +23,12 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed0/run.json
+    memory_gb: 4
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_camvla_seed1
     run: bc.py env=Lift policy=camvla "seeds=[0,1]" eval.episodes=20 out_root=outputs/competence eval.progress=false
     done: outputs/competence/Lift_Panda/camvla/seed1/run.json
+    memory_gb: 4
     minutes: 135
   - name: ppo_camera_seed1
     run: >-
@@ -33,10 +36,12 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed1/run.json
+    memory_gb: 4
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_camvla_seed2
     run: bc.py env=Lift policy=camvla "seeds=[0,1,2]" eval.episodes=20 out_root=outputs/competence eval.progress=false
     done: outputs/competence/Lift_Panda/camvla/seed2/run.json
+    memory_gb: 4
     minutes: 135
   - name: ppo_camera_seed2
     run: >-
@@ -44,10 +49,12 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed2/run.json
+    memory_gb: 4
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_baseline_seed0
     run: bc.py env=Lift policy=baseline "seeds=[0]" eval.episodes=20 out_root=outputs/competence eval.progress=false
     done: outputs/competence/Lift_Panda/baseline/seed0/run.json
+    memory_gb: 4
     minutes: 110
   # Recipe experiment (training views only): camera seed 2 fitted its 13 training views and lost at the
   # unseen ones between them. PPO on every other training view (train30), checked on all 13 (the six it
@@ -60,6 +67,7 @@ jobs:
       name=heldout30_camera_residual_hardviews resume=true out_root=outputs/ppo_recipe eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo_recipe/Lift_Panda/heldout30_camera_residual_hardviews/seed2/eval_select/after/results.json
+    memory_gb: 4
     env: {OMP_NUM_THREADS: "1"}
   - name: heldout30_camera_noimage_seed2
     run: >-
@@ -68,6 +76,7 @@ jobs:
       ppo.residual_image_features=false name=heldout30_camera_residual_noimage_hardviews resume=true
       out_root=outputs/ppo_recipe eval.workers=2 ppo.progress_bar=false eval.progress=false
     done: outputs/ppo_recipe/Lift_Panda/heldout30_camera_residual_noimage_hardviews/seed2/eval_select/after/results.json
+    memory_gb: 4
     env: {OMP_NUM_THREADS: "1"}
   # The held-out views showed no difference between the two residuals (229 vs 232 of 240, p = 0.55):
   # the base frame takes the image residual, as the camera seeds did. Its seed 0 goes first: it needs
@@ -78,14 +87,17 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed0/run.json
+    memory_gb: 4
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_baseline_seed1
     run: bc.py env=Lift policy=baseline "seeds=[0,1]" eval.episodes=20 out_root=outputs/competence eval.progress=false
     done: outputs/competence/Lift_Panda/baseline/seed1/run.json
+    memory_gb: 4
     minutes: 110
   - name: bc_baseline_seed2
     run: bc.py env=Lift policy=baseline "seeds=[0,1,2]" eval.episodes=20 out_root=outputs/competence eval.progress=false
     done: outputs/competence/Lift_Panda/baseline/seed2/run.json
+    memory_gb: 4
     minutes: 110
   - name: ppo_base_seed1
     run: >-
@@ -93,6 +105,7 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed1/run.json
+    memory_gb: 4
     env: {OMP_NUM_THREADS: "1"}
   - name: ppo_base_seed2
     run: >-
@@ -100,6 +113,7 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_residual_hardviews/seed2/run.json
+    memory_gb: 4
     env: {OMP_NUM_THREADS: "1"}
   # The camera-frame goal (failures halved) sat at the edge with 3 seeds: 0.41x seen, 0.53x unseen on
   # the test grid; the training-view curves are flat from ~75k env steps, so a longer budget is not the
@@ -111,6 +125,7 @@ jobs:
       bc.py env=Lift policy=camvla "seeds=[0,1,2,3]" train.precision=fp32 eval.episodes=20 out_root=outputs/competence
       eval.progress=false
     done: outputs/competence/Lift_Panda/camvla/seed3/run.json
+    memory_gb: 4
     minutes: 135
     env: {OMP_NUM_THREADS: "1"}
   - name: ppo_camera_seed3
@@ -119,12 +134,14 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed3/run.json
+    memory_gb: 4
     env: {OMP_NUM_THREADS: "1"}
   - name: bc_camvla_seed4
     run: >-
       bc.py env=Lift policy=camvla "seeds=[0,1,2,3,4]" train.precision=fp32 eval.episodes=20 out_root=outputs/competence
       eval.progress=false
     done: outputs/competence/Lift_Panda/camvla/seed4/run.json
+    memory_gb: 4
     minutes: 135
     env: {OMP_NUM_THREADS: "1"}
   - name: ppo_camera_seed4
@@ -133,6 +150,7 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/camera_residual_hardviews/seed4/run.json
+    memory_gb: 4
     env: {OMP_NUM_THREADS: "1"}
   # The from-scratch reference last: its actor is the whole image network, run and updated every step
   # (no chunks), ~7 env steps/s here (8,192 steps in ~20 min on 2026-12-21), so 200k steps are ~8 h,
@@ -145,4 +163,5 @@ jobs:
       ppo.view_sampling=failures ppo.total_timesteps=200000 resume=true out_root=outputs/ppo eval.workers=2
       ppo.progress_bar=false eval.progress=false
     done: outputs/ppo/Lift_Panda/base_scratch_hardviews/seed0/run.json
+    memory_gb: 4
     env: {OMP_NUM_THREADS: "1"}

@@ -7,6 +7,8 @@
 # gate: their failures are the image features' localisation, docs/competence.md, so a recipe change
 # there stays open until diag_ppc.yaml decides), NutAssemblySquare, density on Stack, multi-task. The pages: python experiments/report.py --bc outputs/competence --out reports
 #   python experiments/campaign.py experiments/campaigns/tables.yaml [--status]
+# memory_gb: a job's peak resident memory, its training views held in memory (frames x views x 84 x
+# 84 x 3 bytes) + ~2.5 GB, so that the two runners never hold two large jobs at once (campaign.py).
 # minutes: a job's wall time with the 2 cores to itself (fp32), estimated from the Lift runs. Every job
 # carries over: an unfinished BC training's checkpoint and best snapshot are archived (archive.py),
 # so with --until HH:MM a job stopped at a session's end resumes at its last checkpoint
@@ -47,228 +49,270 @@ jobs:
       bc.py env=Stack policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla/seed0/run.json
     minutes: 150
+    memory_gb: 5
   - name: camvla_PickPlaceCan_seed0
     run: >-
       bc.py env=PickPlaceCan policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/camvla/seed0/run.json
     minutes: 150
+    memory_gb: 6
   - name: camvla_Door_seed0
     run: >-
       bc.py env=Door policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/camvla/seed0/run.json
     minutes: 150
+    memory_gb: 5
   - name: baseline_Stack_seed0
     run: >-
       bc.py env=Stack policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline/seed0/run.json
     after: [camvla_Stack_seed0]
     minutes: 130
+    memory_gb: 5
   - name: baseline_Door_seed0
     run: >-
       bc.py env=Door policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed0/run.json
     after: [camvla_Door_seed0]
     minutes: 130
+    memory_gb: 5
   - name: camvla_Door_seed1
     run: >-
       bc.py env=Door policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/camvla/seed1/run.json
     after: [camvla_Door_seed0]
     minutes: 150
+    memory_gb: 5
   - name: baseline_Door_seed1
     run: >-
       bc.py env=Door policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed1/run.json
     after: [camvla_Door_seed0]
     minutes: 130
+    memory_gb: 5
   - name: camvla_Door_seed2
     run: >-
       bc.py env=Door policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/camvla/seed2/run.json
     after: [camvla_Door_seed0]
     minutes: 150
+    memory_gb: 5
   - name: baseline_Door_seed2
     run: >-
       bc.py env=Door policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Door_Panda/baseline/seed2/run.json
     after: [camvla_Door_seed0]
     minutes: 130
+    memory_gb: 5
   - name: density_camvla_train30_seed0
     run: >-
       bc.py env=Lift policy=camvla data.train_views=train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-train30/seed0/run.json
     minutes: 120
+    memory_gb: 3
   - name: density_baseline_train30_seed0
     run: >-
       bc.py env=Lift policy=baseline data.train_views=train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/baseline-train30/seed0/run.json
     minutes: 100
+    memory_gb: 3
   - name: density_camvla_dagger_train30_seed0
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Lift_Panda/camvla-train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train30/seed0/run.json
     after: [density_camvla_train30_seed0]
     minutes: 30
+    memory_gb: 3
   - name: density_camvla_train45_seed0
     run: >-
       bc.py env=Lift policy=camvla data.train_views=train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-train45/seed0/run.json
     minutes: 120
+    memory_gb: 3
   - name: density_baseline_train45_seed0
     run: >-
       bc.py env=Lift policy=baseline data.train_views=train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/baseline-train45/seed0/run.json
     minutes: 100
+    memory_gb: 3
   - name: density_camvla_dagger_train45_seed0
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed0/run.json
     after: [density_camvla_train45_seed0]
     minutes: 30
+    memory_gb: 3
   - name: density_camvla_train30_seed1
     run: >-
       bc.py env=Lift policy=camvla data.train_views=train30 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-train30/seed1/run.json
     minutes: 120
+    memory_gb: 3
   - name: density_baseline_train30_seed1
     run: >-
       bc.py env=Lift policy=baseline data.train_views=train30 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/baseline-train30/seed1/run.json
     minutes: 100
+    memory_gb: 3
   - name: density_camvla_dagger_train30_seed1
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Lift_Panda/camvla-train30 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train30/seed1/run.json
     after: [density_camvla_train30_seed1]
     minutes: 30
+    memory_gb: 3
   - name: density_camvla_train45_seed1
     run: >-
       bc.py env=Lift policy=camvla data.train_views=train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-train45/seed1/run.json
     minutes: 120
+    memory_gb: 3
   - name: density_baseline_train45_seed1
     run: >-
       bc.py env=Lift policy=baseline data.train_views=train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/baseline-train45/seed1/run.json
     minutes: 100
+    memory_gb: 3
   - name: density_camvla_dagger_train45_seed1
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed1/run.json
     after: [density_camvla_train45_seed1]
     minutes: 30
+    memory_gb: 3
   - name: density_camvla_train30_seed2
     run: >-
       bc.py env=Lift policy=camvla data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-train30/seed2/run.json
     minutes: 120
+    memory_gb: 3
   - name: density_baseline_train30_seed2
     run: >-
       bc.py env=Lift policy=baseline data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/baseline-train30/seed2/run.json
     minutes: 100
+    memory_gb: 3
   - name: density_camvla_dagger_train30_seed2
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Lift_Panda/camvla-train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train30/seed2/run.json
     after: [density_camvla_train30_seed2]
     minutes: 30
+    memory_gb: 3
   - name: density_camvla_train45_seed2
     run: >-
       bc.py env=Lift policy=camvla data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-train45/seed2/run.json
     minutes: 120
+    memory_gb: 3
   - name: density_baseline_train45_seed2
     run: >-
       bc.py env=Lift policy=baseline data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/baseline-train45/seed2/run.json
     minutes: 100
+    memory_gb: 3
   - name: density_camvla_dagger_train45_seed2
     run: >-
       bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed2/run.json
     after: [density_camvla_train45_seed2]
     minutes: 30
+    memory_gb: 3
   # Table 4's 15-deg CamVLA-dagger row: Table 1's CamVLA weights, executed with the ground-truth rotation
   - name: density_camvla_dagger_train15_seed0
     run: >-
       bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger/seed0/run.json
     minutes: 30
+    memory_gb: 3
   - name: density_camvla_dagger_train15_seed1
     run: >-
       bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger/seed1/run.json
     minutes: 30
+    memory_gb: 3
   - name: density_camvla_dagger_train15_seed2
     run: >-
       bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger/seed2/run.json
     minutes: 30
+    memory_gb: 3
   - name: camvla_fused_seed0
     run: >-
       bc.py env=Lift policy=camvla policy.geo_features=fused "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-fused/seed0/run.json
     minutes: 135
+    memory_gb: 4
   - name: camvla_detach_seed0
     run: >-
       bc.py env=Lift policy=camvla policy.geo_detach=true "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-detach/seed0/run.json
     minutes: 135
+    memory_gb: 4
   - name: camvla_fused_detach_seed0
     run: >-
       bc.py env=Lift policy=camvla policy.geo_features=fused policy.geo_detach=true "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-fused-detach/seed0/run.json
     minutes: 135
+    memory_gb: 4
   - name: camvla_rotonly_seed0
     run: >-
       bc.py env=Lift policy=camvla policy.geo_rotation_only=true "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-rotonly/seed0/run.json
     minutes: 135
+    memory_gb: 4
   - name: camvla_fused_seed1
     run: >-
       bc.py env=Lift policy=camvla policy.geo_features=fused "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-fused/seed1/run.json
     minutes: 135
+    memory_gb: 4
   - name: camvla_detach_seed1
     run: >-
       bc.py env=Lift policy=camvla policy.geo_detach=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-detach/seed1/run.json
     minutes: 135
+    memory_gb: 4
   - name: camvla_fused_detach_seed1
     run: >-
       bc.py env=Lift policy=camvla policy.geo_features=fused policy.geo_detach=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-fused-detach/seed1/run.json
     minutes: 135
+    memory_gb: 4
   - name: camvla_rotonly_seed1
     run: >-
       bc.py env=Lift policy=camvla policy.geo_rotation_only=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla-rotonly/seed1/run.json
     minutes: 135
+    memory_gb: 4
   - name: camvla_Stack_seed1
     run: >-
       bc.py env=Stack policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla/seed1/run.json
     after: [camvla_Stack_seed0]
     minutes: 150
+    memory_gb: 5
   - name: baseline_Stack_seed1
     run: >-
       bc.py env=Stack policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline/seed1/run.json
     after: [camvla_Stack_seed0]
     minutes: 130
+    memory_gb: 5
   - name: camvla_Stack_seed2
     run: >-
       bc.py env=Stack policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla/seed2/run.json
     after: [camvla_Stack_seed0]
     minutes: 150
+    memory_gb: 5
   - name: baseline_Stack_seed2
     run: >-
       bc.py env=Stack policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline/seed2/run.json
     after: [camvla_Stack_seed0]
     minutes: 130
+    memory_gb: 5
   # PickPlaceCan's other image runs wait for experiments/campaigns/diag_ppc.yaml: seed 0 (100 demos)
   # scored 66.2% on the test grid's training views, under the 70% gate; its features misread where the
   # can is (docs/competence.md). 200 demos did not help (65.4 vs 69.2%, p = 0.70); camvla_128px there
@@ -279,30 +323,35 @@ jobs:
     done: outputs/competence/PickPlaceCan_Panda/baseline/seed0/run.json
     after: [camvla_PickPlaceCan_seed0]
     minutes: 130
+    memory_gb: 6
   - name: camvla_PickPlaceCan_seed1
     run: >-
       bc.py env=PickPlaceCan policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/camvla/seed1/run.json
     after: [camvla_PickPlaceCan_seed0]
     minutes: 150
+    memory_gb: 6
   - name: baseline_PickPlaceCan_seed1
     run: >-
       bc.py env=PickPlaceCan policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/baseline/seed1/run.json
     after: [camvla_PickPlaceCan_seed0]
     minutes: 130
+    memory_gb: 6
   - name: camvla_PickPlaceCan_seed2
     run: >-
       bc.py env=PickPlaceCan policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/camvla/seed2/run.json
     after: [camvla_PickPlaceCan_seed0]
     minutes: 150
+    memory_gb: 6
   - name: baseline_PickPlaceCan_seed2
     run: >-
       bc.py env=PickPlaceCan policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/PickPlaceCan_Panda/baseline/seed2/run.json
     after: [camvla_PickPlaceCan_seed0]
     minutes: 130
+    memory_gb: 6
   # NutAssemblySquare's state bound on its own recipe (docs/competence.md, NutAssemblySquare): the
   # stock one (5k steps, 100 demos) scored 5.1% on the selection rollouts; 300 demos, the object
   # quaternions as rotation matrices and a 512-wide net scored 87.3% +- 3.8 over 3 seeds at 50k steps
@@ -322,36 +371,42 @@ jobs:
       bc.py env=NutAssemblySquare policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/camvla/seed0/run.json
     minutes: 150
+    memory_gb: 7
   - name: baseline_NutAssemblySquare_seed0
     run: >-
       bc.py env=NutAssemblySquare policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/baseline/seed0/run.json
     after: [camvla_NutAssemblySquare_seed0]
     minutes: 130
+    memory_gb: 7
   - name: camvla_NutAssemblySquare_seed1
     run: >-
       bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/camvla/seed1/run.json
     after: [camvla_NutAssemblySquare_seed0]
     minutes: 150
+    memory_gb: 7
   - name: baseline_NutAssemblySquare_seed1
     run: >-
       bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/baseline/seed1/run.json
     after: [camvla_NutAssemblySquare_seed0]
     minutes: 130
+    memory_gb: 7
   - name: camvla_NutAssemblySquare_seed2
     run: >-
       bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/camvla/seed2/run.json
     after: [camvla_NutAssemblySquare_seed0]
     minutes: 150
+    memory_gb: 7
   - name: baseline_NutAssemblySquare_seed2
     run: >-
       bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/baseline/seed2/run.json
     after: [camvla_NutAssemblySquare_seed0]
     minutes: 130
+    memory_gb: 7
   # Tables 4-5 on the harder task (issue 13: Lift and one harder task): Stack, whose 15-deg rows are
   # Table 1's (CamVLA seed 0 at its 70% gate). Stack's 740-rollout evaluation takes ~30 min.
   - name: density_Stack_camvla_dagger_train15_seed0
@@ -360,135 +415,160 @@ jobs:
     done: outputs/competence/Stack_Panda/camvla_dagger/seed0/run.json
     after: [camvla_Stack_seed0]
     minutes: 35
+    memory_gb: 3
   - name: density_Stack_camvla_train30_seed0
     run: >-
       bc.py env=Stack policy=camvla data.train_views=train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla-train30/seed0/run.json
     minutes: 150
+    memory_gb: 4
   - name: density_Stack_baseline_train30_seed0
     run: >-
       bc.py env=Stack policy=baseline data.train_views=train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline-train30/seed0/run.json
     minutes: 130
+    memory_gb: 4
   - name: density_Stack_camvla_dagger_train30_seed0
     run: >-
       bc.py env=Stack policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Stack_Panda/camvla-train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger-train30/seed0/run.json
     after: [density_Stack_camvla_train30_seed0]
     minutes: 35
+    memory_gb: 3
   - name: density_Stack_camvla_train45_seed0
     run: >-
       bc.py env=Stack policy=camvla data.train_views=train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla-train45/seed0/run.json
     minutes: 150
+    memory_gb: 3
   - name: density_Stack_baseline_train45_seed0
     run: >-
       bc.py env=Stack policy=baseline data.train_views=train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline-train45/seed0/run.json
     minutes: 130
+    memory_gb: 3
   - name: density_Stack_camvla_dagger_train45_seed0
     run: >-
       bc.py env=Stack policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Stack_Panda/camvla-train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger-train45/seed0/run.json
     after: [density_Stack_camvla_train45_seed0]
     minutes: 35
+    memory_gb: 3
   - name: density_Stack_camvla_dagger_train15_seed1
     run: >-
       bc.py env=Stack policy=camvla_dagger weights=outputs/competence/Stack_Panda/camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger/seed1/run.json
     after: [camvla_Stack_seed1]
     minutes: 35
+    memory_gb: 3
   - name: density_Stack_camvla_train30_seed1
     run: >-
       bc.py env=Stack policy=camvla data.train_views=train30 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla-train30/seed1/run.json
     minutes: 150
+    memory_gb: 4
   - name: density_Stack_baseline_train30_seed1
     run: >-
       bc.py env=Stack policy=baseline data.train_views=train30 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline-train30/seed1/run.json
     minutes: 130
+    memory_gb: 4
   - name: density_Stack_camvla_dagger_train30_seed1
     run: >-
       bc.py env=Stack policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Stack_Panda/camvla-train30 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger-train30/seed1/run.json
     after: [density_Stack_camvla_train30_seed1]
     minutes: 35
+    memory_gb: 3
   - name: density_Stack_camvla_train45_seed1
     run: >-
       bc.py env=Stack policy=camvla data.train_views=train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla-train45/seed1/run.json
     minutes: 150
+    memory_gb: 3
   - name: density_Stack_baseline_train45_seed1
     run: >-
       bc.py env=Stack policy=baseline data.train_views=train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline-train45/seed1/run.json
     minutes: 130
+    memory_gb: 3
   - name: density_Stack_camvla_dagger_train45_seed1
     run: >-
       bc.py env=Stack policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Stack_Panda/camvla-train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger-train45/seed1/run.json
     after: [density_Stack_camvla_train45_seed1]
     minutes: 35
+    memory_gb: 3
   - name: density_Stack_camvla_dagger_train15_seed2
     run: >-
       bc.py env=Stack policy=camvla_dagger weights=outputs/competence/Stack_Panda/camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger/seed2/run.json
     after: [camvla_Stack_seed2]
     minutes: 35
+    memory_gb: 3
   - name: density_Stack_camvla_train30_seed2
     run: >-
       bc.py env=Stack policy=camvla data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla-train30/seed2/run.json
     minutes: 150
+    memory_gb: 4
   - name: density_Stack_baseline_train30_seed2
     run: >-
       bc.py env=Stack policy=baseline data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline-train30/seed2/run.json
     minutes: 130
+    memory_gb: 4
   - name: density_Stack_camvla_dagger_train30_seed2
     run: >-
       bc.py env=Stack policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Stack_Panda/camvla-train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger-train30/seed2/run.json
     after: [density_Stack_camvla_train30_seed2]
     minutes: 35
+    memory_gb: 3
   - name: density_Stack_camvla_train45_seed2
     run: >-
       bc.py env=Stack policy=camvla data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla-train45/seed2/run.json
     minutes: 150
+    memory_gb: 3
   - name: density_Stack_baseline_train45_seed2
     run: >-
       bc.py env=Stack policy=baseline data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/baseline-train45/seed2/run.json
     minutes: 130
+    memory_gb: 3
   - name: density_Stack_camvla_dagger_train45_seed2
     run: >-
       bc.py env=Stack policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Stack_Panda/camvla-train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Stack_Panda/camvla_dagger-train45/seed2/run.json
     after: [density_Stack_camvla_train45_seed2]
     minutes: 35
+    memory_gb: 3
   - name: multitask_camvla_seed0
     run: >-
       bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/camvla/seed0/run.json
     after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
     minutes: 300
+    memory_gb: 17
   - name: multitask_baseline_seed0
     run: >-
       bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/baseline/seed0/run.json
     after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
     minutes: 300
+    memory_gb: 17
   - name: multitask_camvla_seed1
     run: >-
       bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/camvla/seed1/run.json
     after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
     minutes: 300
+    memory_gb: 17
   - name: multitask_baseline_seed1
     run: >-
       bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/baseline/seed1/run.json
     after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
     minutes: 300
+    memory_gb: 17
