@@ -180,44 +180,6 @@ jobs:
     after: [density_camvla_train45_seed1]
     minutes: 30
     memory_gb: 3
-  - name: density_camvla_train30_seed2
-    run: >-
-      bc.py env=Lift policy=camvla data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-train30/seed2/run.json
-    minutes: 120
-    memory_gb: 3
-  - name: density_baseline_train30_seed2
-    run: >-
-      bc.py env=Lift policy=baseline data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/baseline-train30/seed2/run.json
-    minutes: 100
-    memory_gb: 3
-  - name: density_camvla_dagger_train30_seed2
-    run: >-
-      bc.py env=Lift policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Lift_Panda/camvla-train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla_dagger-train30/seed2/run.json
-    after: [density_camvla_train30_seed2]
-    minutes: 30
-    memory_gb: 3
-  - name: density_camvla_train45_seed2
-    run: >-
-      bc.py env=Lift policy=camvla data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-train45/seed2/run.json
-    minutes: 120
-    memory_gb: 3
-  - name: density_baseline_train45_seed2
-    run: >-
-      bc.py env=Lift policy=baseline data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/baseline-train45/seed2/run.json
-    minutes: 100
-    memory_gb: 3
-  - name: density_camvla_dagger_train45_seed2
-    run: >-
-      bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed2/run.json
-    after: [density_camvla_train45_seed2]
-    minutes: 30
-    memory_gb: 3
   # Table 4's 15-deg CamVLA-dagger row: Table 1's CamVLA weights, executed with the ground-truth rotation
   - name: density_camvla_dagger_train15_seed0
     run: >-
@@ -229,12 +191,6 @@ jobs:
     run: >-
       bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger/seed1/run.json
-    minutes: 30
-    memory_gb: 3
-  - name: density_camvla_dagger_train15_seed2
-    run: >-
-      bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla_dagger/seed2/run.json
     minutes: 30
     memory_gb: 3
   - name: camvla_fused_seed0
@@ -499,6 +455,80 @@ jobs:
     after: [density_Stack_camvla_train45_seed1]
     minutes: 35
     memory_gb: 3
+  - name: multitask_camvla_seed0
+    run: >-
+      bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/camvla/seed0/run.json
+    after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
+    minutes: 300
+    memory_gb: 17
+  - name: multitask_baseline_seed0
+    run: >-
+      bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/baseline/seed0/run.json
+    after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
+    minutes: 300
+    memory_gb: 17
+  - name: multitask_camvla_seed1
+    run: >-
+      bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/camvla/seed1/run.json
+    after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
+    minutes: 300
+    memory_gb: 17
+  - name: multitask_baseline_seed1
+    run: >-
+      bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/baseline/seed1/run.json
+    after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
+    minutes: 300
+    memory_gb: 17
+
+  # Density's third seed, last: with 2 seeds per row the tables can be reported if compute runs out (stated)
+  - name: density_camvla_train30_seed2
+    run: >-
+      bc.py env=Lift policy=camvla data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-train30/seed2/run.json
+    minutes: 120
+    memory_gb: 3
+  - name: density_baseline_train30_seed2
+    run: >-
+      bc.py env=Lift policy=baseline data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/baseline-train30/seed2/run.json
+    minutes: 100
+    memory_gb: 3
+  - name: density_camvla_dagger_train30_seed2
+    run: >-
+      bc.py env=Lift policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Lift_Panda/camvla-train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla_dagger-train30/seed2/run.json
+    after: [density_camvla_train30_seed2]
+    minutes: 30
+    memory_gb: 3
+  - name: density_camvla_train45_seed2
+    run: >-
+      bc.py env=Lift policy=camvla data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-train45/seed2/run.json
+    minutes: 120
+    memory_gb: 3
+  - name: density_baseline_train45_seed2
+    run: >-
+      bc.py env=Lift policy=baseline data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/baseline-train45/seed2/run.json
+    minutes: 100
+    memory_gb: 3
+  - name: density_camvla_dagger_train45_seed2
+    run: >-
+      bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed2/run.json
+    after: [density_camvla_train45_seed2]
+    minutes: 30
+    memory_gb: 3
+  - name: density_camvla_dagger_train15_seed2
+    run: >-
+      bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla_dagger/seed2/run.json
+    minutes: 30
+    memory_gb: 3
   - name: density_Stack_camvla_dagger_train15_seed2
     run: >-
       bc.py env=Stack policy=camvla_dagger weights=outputs/competence/Stack_Panda/camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
@@ -544,31 +574,3 @@ jobs:
     after: [density_Stack_camvla_train45_seed2]
     minutes: 35
     memory_gb: 3
-  - name: multitask_camvla_seed0
-    run: >-
-      bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/camvla/seed0/run.json
-    after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
-    minutes: 300
-    memory_gb: 17
-  - name: multitask_baseline_seed0
-    run: >-
-      bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/baseline/seed0/run.json
-    after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
-    minutes: 300
-    memory_gb: 17
-  - name: multitask_camvla_seed1
-    run: >-
-      bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/camvla/seed1/run.json
-    after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
-    minutes: 300
-    memory_gb: 17
-  - name: multitask_baseline_seed1
-    run: >-
-      bc.py "tasks=[Lift,Stack,PickPlaceCan,Door,NutAssemblySquare]" policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift+Stack+PickPlaceCan+Door+NutAssemblySquare_Panda/baseline/seed1/run.json
-    after: [camvla_Stack_seed0, camvla_PickPlaceCan_seed0, camvla_Door_seed0, camvla_NutAssemblySquare_seed0]  # every task's data
-    minutes: 300
-    memory_gb: 17
