@@ -15,20 +15,14 @@ from torch.utils.data import Dataset
 from camvla_suite import geometry
 from policies import CamVLALite, PolicyConfig
 from policies.training import CHECKPOINT_NAME, POLICY_NAME, TrainConfig, lr_schedule, train
+from tests.fakes import tiny_policy_options
 
 INSTRUCTIONS = ("lift the cube", "open the door")
 TINY = {
+    **tiny_policy_options(image_size=16),
     "aux_object": 0.0,  # the synthetic batches carry no object state (the auxiliary loss has its own tests)
-    "language": "learned",
+    "object_dim": 0,
     "instructions": INSTRUCTIONS,
-    "image_size": 16,
-    "encoder_channels": (8, 8),
-    "num_keypoints": 4,
-    "hidden": (32,),
-    "head_hidden": (32,),
-    "geo_hidden": 16,
-    "chunk": 4,
-    "n_action_steps": 2,
     "crop": 1,  # augmentation on: the resume test must restore torch's RNG to be exact
 }
 
