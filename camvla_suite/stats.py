@@ -312,11 +312,19 @@ def paired_comparison(
 ) -> dict[str, Any]:
     """McNemar on the episodes two evaluations share (:func:`matched_episodes`), and the same
     comparison clustered by placement (``p_value_placements``: :func:`sign_flip_test` with one
-    cluster per reset seed; the one to trust when placements are shared across views).
+    cluster per reset seed; the one to trust when placements are shared across views), with each
+    side's rate interval clustered the same way (``ci95_a``, ``ci95_b``: :func:`clustered_interval`).
     """
     keys, a, b = matched_episodes(episodes_a, episodes_b, azimuths)
-    clustered = sign_flip_test(a, b, [k[1] for k in keys])
-    return {**mcnemar(a, b), "placements": clustered["clusters"], "p_value_placements": clustered["p_value"]}
+    placements = [k[1] for k in keys]
+    clustered = sign_flip_test(a, b, placements)
+    return {
+        **mcnemar(a, b),
+        "placements": clustered["clusters"],
+        "p_value_placements": clustered["p_value"],
+        "ci95_a": clustered_interval(a, placements)["ci95"],
+        "ci95_b": clustered_interval(b, placements)["ci95"],
+    }
 
 
 def format_rate(rate: float | None, n: int | None = None, ci: Sequence[float] | None = None) -> str:

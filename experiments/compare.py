@@ -23,7 +23,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from camvla_suite.stats import clustered_interval, format_rate, matched_episodes, paired_comparison  # noqa: E402
+from camvla_suite.stats import format_rate, paired_comparison  # noqa: E402
 
 
 def load_results(path: str | Path) -> dict:
@@ -59,17 +59,10 @@ def compare(a: dict, b: dict) -> dict[str, Any]:
         splits = {"all": None}
     for split, azimuths in splits.items():
         try:
-            keys, ok_a, ok_b = matched_episodes(a["episodes"], b["episodes"], azimuths)
+            out[split] = paired_comparison(a["episodes"], b["episodes"], azimuths)
         except ValueError:
             if split == "all":
                 raise
-            continue
-        placements = [k[1] for k in keys]
-        out[split] = {
-            **paired_comparison(a["episodes"], b["episodes"], azimuths),
-            "ci95_a": clustered_interval(ok_a, placements)["ci95"],
-            "ci95_b": clustered_interval(ok_b, placements)["ci95"],
-        }
     return out
 
 

@@ -89,8 +89,7 @@ def probe(run: str | os.PathLike, frames: int = 2048, seed: int = 0) -> dict:
         with torch.no_grad():
             for i in range(0, len(idx), 128):
                 batch = collate([ds[int(j)] for j in idx[i : i + 128]])
-                normalised = policy._network(batch, augment=False)["object"]
-                predicted.append((normalised * policy.object_std + policy.object_mean).numpy())
+                predicted.append(policy.predict_object(batch).numpy())
                 truth.append(np.asarray(batch["object"], dtype=np.float64))
         errors = slice_errors(np.concatenate(predicted), np.concatenate(truth), slices)
         out["splits"][split] = {"demos": len(ds.demos), "samples": len(ds), "errors": errors}

@@ -683,10 +683,23 @@ class CamVLALite(nn.Module):
         Raises:
             RuntimeError: the policy has no auxiliary object head.
         """
+        self._require_object_head()  # before the observation's checks: the head is what is missing
+        return self.predict_object(self._batch_of_one(self._observation(obs)))[0].double().cpu().numpy()
+
+    def _require_object_head(self) -> None:
         if self.object_head is None:
             raise RuntimeError(f"the policy has no auxiliary object head (config.aux_object={self.config.aux_object})")
-        normalised = self._network(self._batch_of_one(self._observation(obs)), augment=False)["object"]
-        return (normalised * self.object_std + self.object_mean)[0].double().cpu().numpy()
+
+    @torch.no_grad()
+    def predict_object(self, batch: Mapping[str, Any]) -> torch.Tensor:
+        """The auxiliary head's de-normalised object-state estimate for a batch (as :meth:`predict`
+        takes it, no augmentation): (B, object_dim) float32.
+
+        Raises:
+            RuntimeError: the policy has no auxiliary object head.
+        """
+        self._require_object_head()
+        return self._network(batch, augment=False)["object"] * self.object_std + self.object_mean
 
     def _pass_for(self, obs: Mapping[str, Any], new_chunk: bool = False) -> dict[str, Any]:
         """The network's outputs for ``obs``: the cached pass if it was run on this very
