@@ -4,8 +4,9 @@
 # canonical view), then each task's CamVLA seed 0 (its >= 70% gate on the training views decides
 # whether the task keeps the 12k-step recipe), then the rows whose recipe is settled: Door's seeds,
 # density and feature source / pose on Lift; then Stack's and PickPlaceCan's seeds (both near their
-# gate: their failures are the image features' localisation, docs/competence.md, so a recipe change
-# there stays open until diag_ppc.yaml decides), NutAssemblySquare, density on Stack, multi-task. The pages: python experiments/report.py --bc outputs/competence --out reports
+# gate: their failures are the image features' localisation, docs/competence.md; diag_ppc.yaml found
+# neither 200 demos nor 128 px a lever, so they keep the recipe), NutAssemblySquare, density on Stack,
+# multi-task. The pages: python experiments/report.py --bc outputs/competence --out reports
 #   python experiments/campaign.py experiments/campaigns/tables.yaml [--status]
 # memory_gb: a job's peak resident memory, its training views held in memory (frames x views x 84 x
 # 84 x 3 bytes) + ~2.5 GB, so that the two runners never hold two large jobs at once (campaign.py).
@@ -271,8 +272,8 @@ jobs:
     memory_gb: 5
   # PickPlaceCan's other image runs wait for experiments/campaigns/diag_ppc.yaml: seed 0 (100 demos)
   # scored 66.2% on the test grid's training views, under the 70% gate; its features misread where the
-  # can is (docs/competence.md). 200 demos did not help (65.4 vs 69.2%, p = 0.70); camvla_128px there
-  # decides the task's image size
+  # can is (docs/competence.md). Neither 200 demos (65.4 vs 69.2%, p = 0.70) nor 128 px images (67.9 vs
+  # 69.2%, p = 1) helped in diag_ppc.yaml, so the task keeps 84 px and its gate is judged on 3 seeds' mean
   - name: baseline_PickPlaceCan_seed0
     run: >-
       bc.py env=PickPlaceCan policy=baseline "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
