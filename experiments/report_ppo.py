@@ -250,7 +250,8 @@ def before_after_table(runs: dict[str, list[dict]]) -> str:
                     _minutes_cell(minutes),
                 ]
             )
-            tests.append(f"- {label}: seen {_tests(done, True)}; unseen {_tests(done, False)}")
+            if any(e["before"] for e in done):  # a from-scratch run (init=none) has no BC to pair with
+                tests.append(f"- {label}: seen {_tests(done, True)}; unseen {_tests(done, False)}")
     lines = ablations._table(header, rows)
     lines += ["Paired tests, after vs before on identical test episodes (seed k's PPO vs seed k's BC):", ""]
     return "\n".join(lines + tests)
