@@ -153,9 +153,10 @@ jobs:
     memory_gb: 4
     env: {OMP_NUM_THREADS: "1"}
   # The from-scratch reference last: its actor is the whole image network, run and updated every step
-  # (no chunks), ~7 env steps/s on 2026-12-21 (8,192 steps in ~20 min), ~17.5 over the whole run (200,704
-  # in 191 min, 2026-12-22; 0 of 740 test episodes), and the camera-frame seeds above decide the issue's goal. No critic warm-up (ppo_finetune.py turns
-  # it off for init=none: there is no BC start to keep). The first try (8,192 steps with the warm-up
+  # (no chunks): ~7 env steps/s on 2026-12-21 (8,192 steps in ~20 min), ~17.5 over the whole run
+  # (200,704 in 191 min, 2026-12-22; 0 of 740 test episodes); the camera-frame seeds above decide the
+  # issue's goal. No critic warm-up (ppo_finetune.py turns it off for init=none: there is no BC start
+  # to keep). The first try (8,192 steps with the warm-up
   # on) was deleted.
   - name: ppo_scratch_base_seed0
     run: >-
