@@ -365,9 +365,15 @@ def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
         state_bounds.append(competence.rate_interval(_seeds_of(state), "success_seen"))
         seeds = " / ".join(str(len(_seeds_of(r))) for r in (state, runs.get("baseline"), runs.get("camvla")))
         rows.append([task, seeds, *cells, " / ".join(verdict)])
-    means = [format_rate(np.mean(m)) if m else "n/a" for m in ([x for x in series[v] if x is not None] for v in series)]
-    # the mean over tasks of the unseen columns (the table's point): baseline, CamVLA, multi-task both
-    rows.append(["**mean (tasks run)**", "", "", "", means[0], "", means[1], means[2], means[3], ""])
+    # the mean over tasks of the unseen columns (the table's point), like for like: baseline and CamVLA
+    # over the tasks both single-task rows have run, the two multi-task rows over those both have run
+    means, shared = [], []
+    for pair in (("baseline", "camvla"), ("baseline-multitask", "camvla-multitask")):
+        both = [i for i, _ in enumerate(TASKS) if all(series[v][i] is not None for v in pair)]
+        means += [format_rate(np.mean([series[v][i] for i in both])) if both else "n/a" for v in pair]
+        shared.append(", ".join(TASKS[i] for i in both) or "none")
+    label = f"**mean over the tasks both ran** (single-task: {shared[0]}; multi-task: {shared[1]})"
+    rows.append([label, "", "", "", means[0], "", means[1], means[2], means[3], ""])
 
     def draw(axes):
         _bars(axes[0], list(TASKS), series, "success on unseen views (%)", intervals=intervals)

@@ -245,7 +245,10 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     recipes = "Lift: recipe not recorded; Door: 300 demos, 50,000 steps, 512x512 / 512, object rotation matrix."
     assert recipes in tasks
     assert "| Stack | 0 / 1 / 1 | n/a |" in tasks and "| n/a / **not met** (50%) |" in tasks  # CamVLA 50% < 70%
-    assert "| **mean (tasks run)** |  |  |  | 37.5% |  | 62.5% | n/a | 37.5% |  |" in tasks
+    # like for like: each pair over the tasks both have run (the multi-task CamVLA's Lift run has no
+    # multi-task baseline beside it, so it enters no mean)
+    mean_row = "| **mean over the tasks both ran** (single-task: Lift, Stack; multi-task: none) |  |  |  | 37.5% "
+    assert mean_row + "|  | 62.5% | n/a | n/a |  |" in tasks
     assert "| Lift: camvla-multitask | Lift: camvla | unseen | 32 | 0 | 8 |" in tasks
     assert "Not run yet: Lift/baseline-multitask, " in tasks
     # noise: one row per level; the baseline's level on the same episodes (5 views x 4 seeds)
