@@ -219,7 +219,7 @@ def prepare_data(cfg: DictConfig, env: DictConfig) -> tuple[Path, list[Path]]:
         base_yaw_deg=env.base_yaw_deg,
         horizon=env.horizon,
         noise=float(data.noise),
-        resume=path.exists(),
+        resume=True,  # top up what is there (or what a runner beside this one collects meanwhile)
     )
     log.info("%s: %d demos (%d new)", path, report.demos_in_file, report.demos_added)
     if cfg.policy.observation == "state":  # the privileged bound sees no image: nothing to render

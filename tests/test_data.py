@@ -242,6 +242,60 @@ def test_resume_appends_and_keeps_what_exists(tmp_path):
         assert expert_noise(f) == 0.0
 
 
+def test_two_collectors_of_one_file_take_turns(tmp_path):
+    """Two campaign runners starting on one task both top up its demo file: the second waits for the
+    first and finds its demos, rather than appending a second copy of each (once: 200 demos in an
+    n100 file)."""
+    import threading
+
+    path = tmp_path / "lift.hdf5"
+    reports = []
+
+    def collect():
+        reports.append(collect_demos("Lift", 2, path, resume=True, commit_every=1, progress=False))
+
+    threads = [threading.Thread(target=collect) for _ in range(2)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(120)
+    assert sorted(r.demos_added for r in reports) == [0, 2]
+    with open_demos(path) as f:
+        assert sorted(f["data"].keys()) == ["demo_0", "demo_1"]
+        assert int(f["data"].attrs["next_episode"]) == 2
+
+
+def test_a_view_another_process_renders_is_waited_for_not_rendered_twice(lift_demos, tmp_path):
+    """A view whose lock another process holds is skipped, the free views are rendered meanwhile, and
+    the file the other process wrote is taken as it is once its lock is released."""
+    import shutil
+    import threading
+
+    from camvla_suite.data.demos import file_lock
+    from camvla_suite.data.render import views_dir
+
+    path, files = lift_demos
+    copy = tmp_path / "copy.hdf5"
+    shutil.copyfile(path, copy)
+    out = views_dir(copy)
+    busy, free = out / files[0].name, out / files[1].name
+    result = []
+    with file_lock(busy) as held:
+        assert held
+        thread = threading.Thread(target=lambda: result.append(render_views(copy, VIEWS, image_size=64, workers=1)))
+        thread.start()
+        for _ in range(600):  # the free view is rendered while the busy one is held
+            if free.exists():
+                break
+            thread.join(0.1)
+        assert free.exists() and not busy.exists() and thread.is_alive()
+        shutil.copyfile(files[0], busy)  # "the other process" finishes its view
+        written = busy.stat().st_mtime_ns
+    thread.join(120)
+    assert not thread.is_alive() and [p.name for p in result[0]] == [p.name for p in files]
+    assert busy.stat().st_mtime_ns == written  # taken as it was, not rendered again
+
+
 def test_crash_mid_write_loses_nothing_already_written(tmp_path, monkeypatch):
     path = tmp_path / "lift.hdf5"
     collect_demos("Lift", 2, path, progress=False)

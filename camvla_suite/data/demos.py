@@ -18,7 +18,9 @@ Layout (what robomimic's tools read, plus a few camvla attributes)::
 
 Writing is atomic: each commit copies the file to a temporary sibling, appends whole demos there,
 and renames it over the original, so a crash leaves the previous file intact and never a half
-demo; ``resume=True`` appends to an existing file.
+demo; ``resume=True`` appends to an existing file. Two processes collecting into one file (two
+campaign runners starting on the same task) take turns: the second waits for the first's
+:func:`file_lock`, then finds the demos there instead of appending a second copy of each.
 
 Example::
 
@@ -31,6 +33,7 @@ Example::
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import logging
 import os
@@ -149,6 +152,29 @@ def atomic_hdf5(path: str | os.PathLike, copy_existing: bool) -> Iterator[h5py.F
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+@contextlib.contextmanager
+def file_lock(path: str | os.PathLike, *, blocking: bool = True) -> Iterator[bool]:
+    """Hold an exclusive lock on writing ``path`` between processes; yields whether it is held.
+
+    The lock is an ``flock`` on a hidden sibling ``.<name>.lock`` (left in place: removing it would
+    race with a process about to lock it); the kernel releases it when the block ends or the
+    process dies, so a killed writer never leaves ``path`` locked. ``blocking=False`` yields False
+    at once when another holder has it.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(f".{path.name}.lock"), "a") as fh:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
 def write_demo(data: h5py.Group, name: str, episode: dict[str, Any]) -> None:
@@ -312,7 +338,6 @@ def collect_demos(
         FileExistsError: ``path`` exists and ``resume`` is False.
     """
 
-    from camvla_suite.experts import make_expert
     from camvla_suite.tasks import get_task
 
     registered = get_task(task)  # raises for an unknown task, naming the registered ones
@@ -322,6 +347,28 @@ def collect_demos(
         raise ValueError(f"commit_every must be >= 1, got {commit_every}")
     path = Path(path)
     spec = EnvSpec(task, robot, int(seed), float(base_yaw_deg), int(horizon or registered.horizon))
+    with file_lock(path):  # another process collecting into this file finishes first
+        return _collect(
+            registered, spec, int(n_demos), path, noise, keep_failed, resume, commit_every, max_episodes, progress
+        )
+
+
+def _collect(
+    registered,
+    spec: EnvSpec,
+    n_demos: int,
+    path: Path,
+    noise: float,
+    keep_failed: bool,
+    resume: bool,
+    commit_every: int,
+    max_episodes: int | None,
+    progress: bool,
+) -> CollectReport:
+    """:func:`collect_demos` once its arguments are checked and the file is locked."""
+    from camvla_suite.experts import make_expert
+
+    task = spec.task
     start_episode, existing = 0, 0
     if path.exists():
         if not resume:

@@ -6,7 +6,9 @@ calls ``forward`` before rendering), so a replayed image equals, pixel for pixel
 live env showed at that step from the same camera (``tests/test_data.py`` checks it).
 
 Each view goes to its own file beside the demo file, so a dataset gains views later without
-touching what exists (and without re-running physics); each file is written atomically::
+touching what exists (and without re-running physics); each file is written atomically, by one
+process at a time: processes rendering the same views (two campaign runners starting on one task)
+split them, each skipping the views another is rendering and waiting for those at the end::
 
     <demos>.views/<view key>.hdf5    attrs: camvla_format, view (JSON), image_size, demos_fingerprint
       intrinsics (3, 3)
@@ -34,7 +36,7 @@ import h5py
 import numpy as np
 
 from camvla_suite import geometry
-from camvla_suite.data.demos import atomic_hdf5, demo_names, open_demos, read_spec
+from camvla_suite.data.demos import atomic_hdf5, demo_names, file_lock, open_demos, read_spec
 from camvla_suite.logs import progress as progress_bar
 from camvla_suite.views import DriftingCamera, View, ViewGrid
 
@@ -158,26 +160,37 @@ def render_views(
                 check_views_file(path, fingerprint)
                 continue
             todo.append((resolved, path))
-        n_workers = min(int(workers) or (os.cpu_count() or 1), len(todo))
         bar = progress_bar(frames * len(todo), f"render {Path(demo_path).name}", unit="img", enabled=progress)
-        if n_workers <= 1:
-            for resolved, path in todo:
-                renderer.render_file(resolved, path, bar.update)
-        else:
-            _render_in_workers(demo_path, options, todo, n_workers, bar.update)
+
+        def render(tasks: list[tuple[View, Path]], wait: bool) -> list[tuple[View, Path]]:
+            """Render the tasks not claimed by another process (all, with ``wait``); returns the rest."""
+            n_workers = min(int(workers) or (os.cpu_count() or 1), len(tasks))
+            if n_workers <= 1:
+                claims = [renderer.render_claimed(*task, bar.update, wait, overwrite) for task in tasks]
+            else:
+                claims = _render_in_workers(demo_path, options, tasks, n_workers, bar.update, wait, overwrite)
+            return [task for task, frames in zip(tasks, claims, strict=True) if frames is None]
+
+        busy = render(todo, wait=False)
+        if busy:
+            log.info("%d of %d views are being rendered by another process: waiting for them", len(busy), len(todo))
+            render(busy, wait=True)
         bar.close()
     log.info("%d view files for %s in %s (%d rendered now)", len(written), demo_path, out_dir, len(todo))
     return written
 
 
-def _render_in_workers(demo_path, options: dict, todo: list[tuple[View, Path]], n_workers: int, progress) -> None:
-    """Render view files in ``n_workers`` processes, one file per task (the next goes to the first
-    free worker), each worker with its own env; ``progress(frames)`` as demos finish, polled here."""
+def _render_in_workers(
+    demo_path, options: dict, todo: list[tuple[View, Path]], n_workers: int, progress, wait: bool, overwrite: bool
+) -> list[int | None]:
+    """:meth:`_Renderer.render_claimed` of each view in ``n_workers`` processes, one file per task
+    (the next goes to the first free worker), each worker with its own env; ``progress(frames)`` as
+    demos finish, polled here. Returns each task's frames (None: claimed by another process)."""
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")  # no forked GL contexts
     frames = ctx.Value("q", 0)  # frames rendered by all workers, counted as each demo finishes
-    tasks = [(v.to_dict(), str(p)) for v, p in todo]
+    tasks = [(v.to_dict(), str(p), wait, overwrite) for v, p in todo]
     with ctx.Pool(n_workers, initializer=_start_worker, initargs=(str(demo_path), options, frames)) as pool:
         result, shown = pool.map_async(_render_task, tasks, chunksize=1), 0
         while not result.ready():
@@ -185,8 +198,9 @@ def _render_in_workers(demo_path, options: dict, todo: list[tuple[View, Path]], 
             done = frames.value
             progress(done - shown)
             shown = done
-        result.get()  # re-raises a worker's error
+        claims = result.get()  # re-raises a worker's error
         progress(frames.value - shown)
+    return claims
 
 
 _WORKER: dict = {}
@@ -204,18 +218,18 @@ def _start_worker(demo_path: str, options: dict, frames) -> None:
         _WORKER["error"] = exc
 
 
-def _render_task(task: tuple[dict, str]) -> int:
-    """Worker: render one view file; returns its frames."""
+def _render_task(task: tuple[dict, str, bool, bool]) -> int | None:
+    """Worker: render one view file unless another process has claimed it (None)."""
     if "error" in _WORKER:
         raise RuntimeError(f"render worker failed to start: {_WORKER['error']!r}") from _WORKER["error"]
-    view, path = task
+    view, path, wait, overwrite = task
     counter = _WORKER["frames"]
 
     def count(n: int) -> None:
         with counter.get_lock():
             counter.value += n
 
-    return _WORKER["renderer"].render_file(View(**view), Path(path), count)
+    return _WORKER["renderer"].render_claimed(View(**view), Path(path), count, wait, overwrite)
 
 
 class _Renderer:
@@ -242,6 +256,20 @@ class _Renderer:
     def __exit__(self, *exc):
         self.env.close()
         self.file.close()
+
+    def render_claimed(self, resolved: View, path: Path, progress, wait: bool, overwrite: bool) -> int | None:
+        """Render ``path`` holding its lock; None if another process holds it (and not ``wait``).
+
+        A file that another process finished while this one waited is checked and counted as done.
+        """
+        with file_lock(path, blocking=wait) as held:
+            if not held:
+                return None
+            if path.exists() and not overwrite:
+                check_views_file(path, self.fingerprint)
+                progress(int(self.file["data"].attrs["total"]))
+                return 0
+            return self.render_file(resolved, path, progress)
 
     def render_file(self, resolved: View, path: Path, progress=None) -> int:
         """Render every demo from ``resolved`` into ``path`` (atomically); returns the frames."""
