@@ -222,6 +222,11 @@ def prepare_data(cfg: DictConfig, env: DictConfig) -> tuple[Path, list[Path]]:
         resume=True,  # top up what is there (or what a runner beside this one collects meanwhile)
     )
     log.info("%s: %d demos (%d new)", path, report.demos_in_file, report.demos_added)
+    if report.demos_in_file > cfg.data.n_demos:  # the dataset reads every demo in the file
+        raise ValueError(
+            f"{path} holds {report.demos_in_file} demos, not data.n_demos={cfg.data.n_demos}: training would "
+            "read them all; delete the file (it is re-collected) or point data.path at a file of that size"
+        )
     if cfg.policy.observation == "state":  # the privileged bound sees no image: nothing to render
         return path, []
     views = render_views(path, cfg.data.train_views, image_size=cfg.policy.image_size)

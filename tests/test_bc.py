@@ -121,6 +121,24 @@ def test_bc_debug_state_bound_reads_the_cube_quaternion_as_a_matrix(tmp_path, de
     assert config["object_rotation"] == "matrix" and list(config["object_quat_slots"]) == [3]
 
 
+@pytest.mark.robosuite
+def test_a_demo_file_holding_more_demos_than_asked_is_refused(tmp_path, debug_lift_data):
+    """The dataset reads every demo in its file: one with more than data.n_demos (two runners once
+    collected an n100 file to 200) must stop the run, naming both counts."""
+    from hydra import compose, initialize_config_dir
+
+    from camvla_suite.data.demos import demo_names, open_demos
+
+    shutil.copytree(debug_lift_data, tmp_path / "data")
+    path = tmp_path / "data" / "lift.hdf5"
+    with open_demos(path) as f:
+        n = len(demo_names(f))
+    with initialize_config_dir(config_dir=str(ROOT / "experiments" / "conf"), version_base="1.3"):
+        cfg = compose("bc", overrides=["debug=smoke", f"data.path={path}", f"data.n_demos={n - 1}"])
+    with pytest.raises(ValueError, match=f"holds {n} demos, not data.n_demos={n - 1}"):
+        bc.prepare_data(cfg, cfg.env)
+
+
 def test_command_line_variants_map_to_the_papers_names():
     from policies.config import PRESETS
 
