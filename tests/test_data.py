@@ -265,6 +265,40 @@ def test_two_collectors_of_one_file_take_turns(tmp_path):
         assert int(f["data"].attrs["next_episode"]) == 2
 
 
+def test_file_lock_excludes_across_the_release_that_deletes_it(tmp_path):
+    """The holder deletes the lock file on release; a waiter that got the deleted file must lock the
+    new one, so that the next process is still kept out, and the folder is left clean."""
+    import threading
+
+    from camvla_suite.data.demos import file_lock
+
+    target = tmp_path / "x.hdf5"
+    waiter_holds, release = threading.Event(), threading.Event()
+
+    def wait_then_hold():
+        with file_lock(target) as held:
+            assert held
+            waiter_holds.set()
+            release.wait(30)
+
+    with file_lock(target) as held:
+        assert held
+        with file_lock(target, blocking=False) as other:
+            assert not other
+        thread = threading.Thread(target=wait_then_hold)
+        thread.start()
+        thread.join(0.3)
+        assert not waiter_holds.is_set()
+    assert waiter_holds.wait(30)
+    with file_lock(target, blocking=False) as other:
+        assert not other  # the waiter holds it, deleted file or not
+    release.set()
+    thread.join(30)
+    with file_lock(target, blocking=False) as held:
+        assert held
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_view_another_process_renders_is_waited_for_not_rendered_twice(lift_demos, tmp_path):
     """A view whose lock another process holds is skipped, the free views are rendered meanwhile, and
     the file the other process wrote is taken as it is once its lock is released."""

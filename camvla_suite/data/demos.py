@@ -158,23 +158,38 @@ def atomic_hdf5(path: str | os.PathLike, copy_existing: bool) -> Iterator[h5py.F
 def file_lock(path: str | os.PathLike, *, blocking: bool = True) -> Iterator[bool]:
     """Hold an exclusive lock on writing ``path`` between processes; yields whether it is held.
 
-    The lock is an ``flock`` on a hidden sibling ``.<name>.lock`` (left in place: removing it would
-    race with a process about to lock it); the kernel releases it when the block ends or the
-    process dies, so a killed writer never leaves ``path`` locked. ``blocking=False`` yields False
-    at once when another holder has it.
+    The lock is an ``flock`` on a hidden sibling ``.<name>.lock``, which its holder deletes on
+    release (a process that was waiting on the deleted file sees that and locks the new one); the
+    kernel releases it if the process dies, so a killed writer never leaves ``path`` locked.
+    ``blocking=False`` yields False at once when another holder has it.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.with_name(f".{path.name}.lock"), "a") as fh:
+    lock = path.with_name(f".{path.name}.lock")
+    fh = _hold_lock(lock, blocking)
+    if fh is None:
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        os.unlink(lock)  # still held: a process waiting on this file will retry on a fresh one
+        fh.close()
+
+
+def _hold_lock(lock: Path, blocking: bool):
+    """An open handle holding the flock of ``lock``; None when another holds it and not ``blocking``."""
+    while True:
+        fh = open(lock, "a")
         try:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
         except BlockingIOError:
-            yield False
-            return
-        try:
-            yield True
-        finally:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+            fh.close()
+            return None
+        with contextlib.suppress(FileNotFoundError):
+            if os.stat(lock).st_ino == os.fstat(fh.fileno()).st_ino:
+                return fh  # the file that is there, not one its last holder deleted meanwhile
+        fh.close()
 
 
 def write_demo(data: h5py.Group, name: str, episode: dict[str, Any]) -> None:
