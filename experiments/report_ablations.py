@@ -369,7 +369,7 @@ def multitask_page(bc: dict[str, Runs], out: Path) -> str | None:
     # over the tasks both single-task rows have run, the two multi-task rows over those both have run
     means, shared = [], []
     for pair in (("baseline", "camvla"), ("baseline-multitask", "camvla-multitask")):
-        both = [i for i, _ in enumerate(TASKS) if all(series[v][i] is not None for v in pair)]
+        both = [i for i in range(len(TASKS)) if all(series[v][i] is not None for v in pair)]
         means += [format_rate(np.mean([series[v][i] for i in both])) if both else "n/a" for v in pair]
         shared.append(", ".join(TASKS[i] for i in both) or "none")
     label = f"**mean over the tasks both ran** (single-task: {shared[0]}; multi-task: {shared[1]})"
