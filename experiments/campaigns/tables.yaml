@@ -124,6 +124,20 @@ jobs:
     after: [density_camvla_train30_seed0]
     minutes: 30
     memory_gb: 3
+  # Table 4's 15-deg CamVLA-dagger row: Table 1's CamVLA weights, executed with the ground-truth rotation
+  # (evaluation only, 30 min: early, so that the density page has its three 15-deg rows)
+  - name: density_camvla_dagger_train15_seed0
+    run: >-
+      bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla_dagger/seed0/run.json
+    minutes: 30
+    memory_gb: 3
+  - name: density_camvla_dagger_train15_seed1
+    run: >-
+      bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla_dagger/seed1/run.json
+    minutes: 30
+    memory_gb: 3
   - name: density_camvla_train45_seed0
     run: >-
       bc.py env=Lift policy=camvla data.train_views=train45 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
@@ -179,19 +193,6 @@ jobs:
       bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed1/run.json
     after: [density_camvla_train45_seed1]
-    minutes: 30
-    memory_gb: 3
-  # Table 4's 15-deg CamVLA-dagger row: Table 1's CamVLA weights, executed with the ground-truth rotation
-  - name: density_camvla_dagger_train15_seed0
-    run: >-
-      bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla_dagger/seed0/run.json
-    minutes: 30
-    memory_gb: 3
-  - name: density_camvla_dagger_train15_seed1
-    run: >-
-      bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla_dagger/seed1/run.json
     minutes: 30
     memory_gb: 3
   - name: camvla_fused_seed0
