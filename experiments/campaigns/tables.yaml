@@ -125,18 +125,25 @@ jobs:
     minutes: 30
     memory_gb: 3
   # Table 4's 15-deg CamVLA-dagger row: Table 1's CamVLA weights, executed with the ground-truth rotation
-  # (evaluation only, 30 min: early, so that the density page has its three 15-deg rows)
+  # (evaluation only, 8-11 min measured once the 15-deg views are rendered: early, so that the density
+  # page has its three 15-deg rows at 3 seeds)
   - name: density_camvla_dagger_train15_seed0
     run: >-
       bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger/seed0/run.json
-    minutes: 30
+    minutes: 12
     memory_gb: 3
   - name: density_camvla_dagger_train15_seed1
     run: >-
       bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger/seed1/run.json
-    minutes: 30
+    minutes: 12
+    memory_gb: 3
+  - name: density_camvla_dagger_train15_seed2
+    run: >-
+      bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla_dagger/seed2/run.json
+    minutes: 12
     memory_gb: 3
   - name: density_camvla_train45_seed0
     run: >-
@@ -523,12 +530,6 @@ jobs:
       bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed2/run.json
     after: [density_camvla_train45_seed2]
-    minutes: 30
-    memory_gb: 3
-  - name: density_camvla_dagger_train15_seed2
-    run: >-
-      bc.py env=Lift policy=camvla_dagger weights=outputs/competence/Lift_Panda/camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla_dagger/seed2/run.json
     minutes: 30
     memory_gb: 3
   - name: density_Stack_camvla_dagger_train15_seed2
