@@ -233,6 +233,11 @@ def mean_difference(differences: Sequence[float]) -> dict[str, Any]:
     from scipy import stats
 
     mean, std = float(d.mean()), float(d.std(ddof=1))
+    # Rates that are means of per-view rates carry float noise (~1e-16): identical per-seed differences
+    # then have a spread of ~1e-16 and a t statistic of ~1e14, a p of ~1e-15 that no experiment showed.
+    # A spread at rounding level is no spread: the test cannot tell, p = 1.
+    if std <= 1e-9 * max(1.0, float(np.abs(d).max())):
+        std = 0.0
     half = _t95(d.size - 1) * std / math.sqrt(d.size)
     p = 1.0 if std == 0 else float(2 * stats.t.sf(abs(mean) / (std / math.sqrt(d.size)), d.size - 1))
     return {"n_seeds": int(d.size), "mean": mean, "std": std, "ci95": [mean - half, mean + half], "p_value": p}

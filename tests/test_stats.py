@@ -12,6 +12,7 @@ from camvla_suite.stats import (
     format_rate,
     mcnemar,
     paired_comparison,
+    paired_seeds,
     seed_summary,
     sign_flip_test,
     wilson_interval,
@@ -45,6 +46,19 @@ def test_seed_summary_matches_t_interval():
     one = seed_summary([0.5])
     assert one["std"] is None and one["ci95"] is None
     assert seed_summary([0.95, 1.0, 1.0])["ci95"][1] == 1.0  # clipped to a rate
+
+
+def test_paired_seeds_matches_t_test_and_ignores_rounding_level_spread():
+    r = paired_seeds([0.9, 0.8, 0.7], [0.8, 0.7, 0.7])  # differences 0.1, 0.1, 0: t = 2, 2 df
+    assert r["mean"] == pytest.approx(1 / 15) and r["p_value"] == pytest.approx(0.1835, abs=1e-4)
+    # Two seeds whose unseen rates (means over 24 views) differ by the same 10/480: float noise gives
+    # the differences a spread of ~1e-16, which must not read as p ~ 1e-15 (a 2026-12-22 density row).
+    a, b = [0.9291666666666666, 0.9333333333333332], [0.9083333333333335, 0.9125]
+    assert np.std(np.subtract(a, b)) > 0
+    r = paired_seeds(a, b)
+    assert r["std"] == 0 and r["p_value"] == 1.0 and r["ci95"][0] == r["ci95"][1] == pytest.approx(10 / 480)
+    # a real, small spread still gives a real test
+    assert paired_seeds([0.93, 0.935], [0.91, 0.912])["p_value"] < 1
 
 
 @pytest.mark.parametrize("rates", [[], [1.2], [float("nan")]])
