@@ -23,12 +23,21 @@ logs, videos, plots (the report command redraws them) and Hydra's config copies.
 Usage:
     python experiments/archive.py save outputs/competence outputs/ppo   # then git add reports/runs
     python experiments/archive.py restore                                # on a new machine
+    python experiments/archive.py size <commit>                          # what commit..HEAD would submit
+
+A submission is refused whole when the diffs of its commits add up to more than 256 MiB
+(:data:`SUBMIT_MAX_MB`; a file added in one commit and removed in a later one counts twice). Each
+commit of a changed resume checkpoint adds ~19-25 MB, so commit resume state once, at the session's
+end, and check ``size`` against the commit the session started from before stopping (a session
+that committed checkpoints every half hour lost all its work this way on 2026-12-23).
 
 ``save`` copies what is new or changed and refuses a kept file over ``--max-mb`` (naming it; a
 resume file over ``RESUME_MAX_MB``);
 ``restore`` copies back what ``outputs/`` lacks and never overwrites a file that is there (a run
 that went on after it was archived is newer), unless ``--force``. Both write atomically, so a
-killed copy leaves no half-written file behind.
+killed copy leaves no half-written file behind, and ``save`` holds an exclusive lock
+(``outputs/.archive.lock``): two campaign runners stopping at one deadline archive one after the
+other rather than one pruning a snapshot that the other is comparing.
 """
 
 from __future__ import annotations
@@ -40,10 +49,12 @@ import json
 import logging
 import os
 import shutil
+import subprocess
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from camvla_suite.data.demos import file_lock
 from policies.training import CHECKPOINT_NAME as CHECKPOINT
 from policies.training import SNAPSHOT_DIR as SNAPSHOTS
 from policies.training import best_snapshot
@@ -62,6 +73,9 @@ SKIPPED_DIRS = ("tb", "videos", ".hydra")
 MAX_MB = 16.0
 #: the largest resume file (checkpoint.pt, a snapshot) of an unfinished BC training (CamVLA-lite: ~19 MB)
 RESUME_MAX_MB = 32.0
+#: the most a submission's diffs may add up to (MiB), and the share of it ``size`` warns at
+SUBMIT_MAX_MB = 256.0
+SUBMIT_WARN_SHARE = 0.6
 
 
 @dataclass
@@ -139,6 +153,11 @@ def save(folders: list[Path], outputs: Path = OUTPUTS, archive: Path = ARCHIVE, 
     """
     if max_mb <= 0:
         raise ValueError(f"max_mb must be > 0, got {max_mb}")
+    with file_lock(outputs / "archive"):  # outputs/.archive.lock: one save at a time
+        return _save_locked(folders, outputs, archive, max_mb)
+
+
+def _save_locked(folders: list[Path], outputs: Path, archive: Path, max_mb: float) -> Summary:
     plan: list[tuple[Path, Path, str]] = []
     for folder in folders:
         if not folder.is_dir():
@@ -190,7 +209,33 @@ def restore(outputs: Path = OUTPUTS, archive: Path = ARCHIVE, force: bool = Fals
     return summary
 
 
-def main(argv: list[str] | None = None) -> Summary:
+def diff_mb(since: str, repo: Path = ROOT) -> list[tuple[str, float]]:
+    """Per commit of ``since..HEAD`` (oldest first): its short hash and the MiB of its diff, counted
+    as a submission counts it: a file added or removed is its size, a changed file its old plus new
+    size (an upper bound for text, what a binary file costs)."""
+
+    def git(*args: str, stdin: str | None = None) -> str:
+        done = subprocess.run(["git", "-C", str(repo), *args], input=stdin, capture_output=True, text=True)
+        if done.returncode:
+            raise ValueError(f"git {' '.join(args)}: {done.stderr.strip()}")
+        return done.stdout
+
+    commits = git("rev-list", "--reverse", f"{since}..HEAD").split()
+    sizes = []
+    for commit in commits:
+        blobs = []
+        for line in git("diff-tree", "-r", "--no-commit-id", "--root", commit).splitlines():
+            old, new = line.split()[2:4]
+            blobs += [sha for sha in (old, new) if set(sha) != {"0"}]
+        total = 0
+        if blobs:
+            for line in git("cat-file", "--batch-check=%(objectsize)", stdin="\n".join(blobs) + "\n").splitlines():
+                total += int(line)
+        sizes.append((commit[:10], total / 2**20))
+    return sizes
+
+
+def main(argv: list[str] | None = None) -> Summary | float:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p_save = sub.add_parser("save", help="copy runs' results and weights from outputs/ to reports/runs/")
@@ -201,8 +246,21 @@ def main(argv: list[str] | None = None) -> Summary:
     for p in (p_save, p_restore):
         p.add_argument("--outputs", type=Path, default=OUTPUTS)
         p.add_argument("--archive", type=Path, default=ARCHIVE)
+    p_size = sub.add_parser("size", help="the diffs a submission of since..HEAD adds up to (MiB)")
+    p_size.add_argument("since", help="the commit the session started from (the last one that landed)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    if args.command == "size":
+        sizes = diff_mb(args.since)
+        for commit, mb in sizes:
+            if mb >= 1:
+                log.info("%s %7.1f MiB", commit, mb)
+        total = sum(mb for _, mb in sizes)
+        verdict = "OVER the limit: squash or drop resume commits" if total > SUBMIT_MAX_MB else "within the limit"
+        if SUBMIT_WARN_SHARE * SUBMIT_MAX_MB < total <= SUBMIT_MAX_MB:
+            verdict = "within the limit, but close: commit no more resume state"
+        log.info("%d commits, %.1f of %g MiB of diffs: %s", len(sizes), total, SUBMIT_MAX_MB, verdict)
+        return total
     if args.command == "save":
         summary = save(args.folders, args.outputs, args.archive, args.max_mb)
     else:

@@ -174,3 +174,56 @@ def test_a_resume_file_over_its_limit_is_refused_by_name(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match=r"checkpoint\.pt is 0\.0 MB, over RESUME_MAX_MB 1e-06"):
         archive.save([outputs / "competence"], outputs, store)
     assert not store.exists()
+
+
+def test_two_saves_at_one_deadline_take_turns(tmp_path):
+    """Two campaign runners stopping together once raced: one pruned a stale snapshot while the
+    other compared it (FileNotFoundError). A save waits while another holds the archive's lock."""
+    import threading
+
+    from camvla_suite.data.demos import file_lock
+
+    outputs, store = tmp_path / "outputs", tmp_path / "runs"
+    _run_folder(outputs)
+    done = threading.Event()
+    with file_lock(outputs / "archive") as held:  # what a running save holds
+        assert held
+        saver = threading.Thread(target=lambda: (archive.save([outputs], outputs, store), done.set()))
+        saver.start()
+        assert not done.wait(0.5), "save ran while another save held the archive"
+        assert not store.exists()
+    saver.join(10)
+    assert done.is_set() and {str(p) for p in archive.kept_files(store)} == KEPT
+    assert not (outputs / ".archive.lock").exists()
+
+
+def test_size_counts_a_submission_as_the_limit_does(tmp_path):
+    """Added and removed files count their size, a changed file old plus new (so a resume
+    checkpoint committed, changed and removed again counts three times)."""
+    import subprocess
+
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    git("init", "-q")
+    git("config", "user.email", "t@t")
+    git("config", "user.name", "t")
+    (tmp_path / "a.txt").write_text("x")
+    git("add", ".")
+    git("commit", "-qm", "base")
+    head = subprocess.run(["git", "-C", str(tmp_path), "rev-parse", "HEAD"], capture_output=True, text=True)
+    base = head.stdout.strip()
+    mib = 2**20
+    ckpt = tmp_path / "checkpoint.pt"
+    ckpt.write_bytes(b"\x01" * mib)
+    git("add", ".")
+    git("commit", "-qm", "add 1 MiB")
+    ckpt.write_bytes(b"\x02" * (2 * mib))
+    git("add", ".")
+    git("commit", "-qm", "change to 2 MiB")
+    git("rm", "-q", "checkpoint.pt")
+    git("commit", "-qm", "remove")
+    sizes = archive.diff_mb(base, tmp_path)
+    assert [round(mb, 6) for _, mb in sizes] == [1.0, 3.0, 2.0]
+    with pytest.raises(ValueError, match="nope"):
+        archive.diff_mb("nope", tmp_path)
