@@ -226,30 +226,6 @@ jobs:
     done: outputs/competence/Lift_Panda/camvla-rotonly/seed0/run.json
     minutes: 135
     memory_gb: 4
-  - name: camvla_fused_seed1
-    run: >-
-      bc.py env=Lift policy=camvla policy.geo_features=fused "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-fused/seed1/run.json
-    minutes: 135
-    memory_gb: 4
-  - name: camvla_detach_seed1
-    run: >-
-      bc.py env=Lift policy=camvla policy.geo_detach=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-detach/seed1/run.json
-    minutes: 135
-    memory_gb: 4
-  - name: camvla_fused_detach_seed1
-    run: >-
-      bc.py env=Lift policy=camvla policy.geo_features=fused policy.geo_detach=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-fused-detach/seed1/run.json
-    minutes: 135
-    memory_gb: 4
-  - name: camvla_rotonly_seed1
-    run: >-
-      bc.py env=Lift policy=camvla policy.geo_rotation_only=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-rotonly/seed1/run.json
-    minutes: 135
-    memory_gb: 4
   - name: camvla_Stack_seed1
     run: >-
       bc.py env=Stack policy=camvla "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
@@ -372,6 +348,32 @@ jobs:
     after: [camvla_NutAssemblySquare_seed0]
     minutes: 130
     memory_gb: 7
+  # The feature-source / pose ablations' second seeds come after Table 1's seeds (Stack, PickPlaceCan,
+  # NutAssemblySquare): every ablation row has one seed first, the headline table its three.
+  - name: camvla_fused_seed1
+    run: >-
+      bc.py env=Lift policy=camvla policy.geo_features=fused "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-fused/seed1/run.json
+    minutes: 135
+    memory_gb: 4
+  - name: camvla_detach_seed1
+    run: >-
+      bc.py env=Lift policy=camvla policy.geo_detach=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-detach/seed1/run.json
+    minutes: 135
+    memory_gb: 4
+  - name: camvla_fused_detach_seed1
+    run: >-
+      bc.py env=Lift policy=camvla policy.geo_features=fused policy.geo_detach=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-fused-detach/seed1/run.json
+    minutes: 135
+    memory_gb: 4
+  - name: camvla_rotonly_seed1
+    run: >-
+      bc.py env=Lift policy=camvla policy.geo_rotation_only=true "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-rotonly/seed1/run.json
+    minutes: 135
+    memory_gb: 4
   # Tables 4-5 on the harder task (issue 13: Lift and one harder task): Stack, whose 15-deg rows are
   # Table 1's (CamVLA seed 0 at its 70% gate). Stack's 740-rollout evaluation takes ~30 min.
   - name: density_Stack_camvla_dagger_train15_seed0
