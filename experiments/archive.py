@@ -256,9 +256,12 @@ def main(argv: list[str] | None = None) -> Summary | float:
             if mb >= 1:
                 log.info("%s %7.1f MiB", commit, mb)
         total = sum(mb for _, mb in sizes)
-        verdict = "OVER the limit: squash or drop resume commits" if total > SUBMIT_MAX_MB else "within the limit"
-        if SUBMIT_WARN_SHARE * SUBMIT_MAX_MB < total <= SUBMIT_MAX_MB:
+        if total > SUBMIT_MAX_MB:
+            verdict = "OVER the limit: squash or drop resume commits"
+        elif total > SUBMIT_WARN_SHARE * SUBMIT_MAX_MB:
             verdict = "within the limit, but close: commit no more resume state"
+        else:
+            verdict = "within the limit"
         log.info("%d commits, %.1f of %g MiB of diffs: %s", len(sizes), total, SUBMIT_MAX_MB, verdict)
         return total
     if args.command == "save":
