@@ -465,7 +465,7 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages: dic
     from camvla_suite.data.demos import open_demos, read_spec
     from camvla_suite.logs import write_json
     from evaluation import evaluate, format_table, plot_success_vs_azimuth
-    from policies import CamVLALite, PolicyConfig, TrainConfig, train
+    from policies import PolicyConfig, TrainConfig, seeded_policy, train
     from policies.training import CHECKPOINT_NAME, POLICY_NAME
 
     resume = bool(cfg.resume) and (run_dir / "train" / CHECKPOINT_NAME).is_file()
@@ -484,7 +484,7 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages: dic
         if policy_dict.get("object_rotation") == "matrix":
             extra["object_quat_slots"] = object_quat_slots(envs)
         policy_cfg = PolicyConfig(**{**policy_dict, **extra, "instructions": tuple(dict.fromkeys(instructions))})
-        policy = CamVLALite(policy_cfg)
+        policy = seeded_policy(policy_cfg, cfg.seed)  # a resumed run loads its checkpoint's weights over these
         train_cfg = TrainConfig(
             **OmegaConf.to_container(cfg.train, resolve=True),
             seed=cfg.seed,

@@ -9,11 +9,21 @@ The policies arrive with the behaviour-cloning issue; the environments they act 
   ``select_action(obs)``, ``predict_hand_eye(obs)`` (for :class:`wrappers.PredictedHandEye`),
   ``save``/``load``, ``set_normalization``.
 - :func:`compute_normalization`: action/proprio mean and std from arrays.
+- :func:`seeded_policy`: a new policy whose initial weights are a function of the training seed.
 """
 
 import camvla_suite  # noqa: F401  (first: its process-wide settings must precede torch's import)
 from policies.camvla_lite import CamVLALite, compute_normalization
 from policies.config import PRESETS, PolicyConfig
-from policies.training import TrainConfig, lr_schedule, train
+from policies.training import TrainConfig, lr_schedule, seeded_policy, train
 
-__all__ = ["PRESETS", "CamVLALite", "PolicyConfig", "TrainConfig", "compute_normalization", "lr_schedule", "train"]
+__all__ = [
+    "PRESETS",
+    "CamVLALite",
+    "PolicyConfig",
+    "TrainConfig",
+    "compute_normalization",
+    "lr_schedule",
+    "seeded_policy",
+    "train",
+]

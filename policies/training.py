@@ -85,6 +85,7 @@ __all__ = [
     "lr_schedule",
     "make_optimizer",
     "optimization_step",
+    "seeded_policy",
     "train",
 ]
 
@@ -494,6 +495,21 @@ def _read_selection(path: Path, up_to_step: int) -> list[dict[str, Any]]:
 # --------------------------------------------------------------------------------------------------
 # Training
 # --------------------------------------------------------------------------------------------------
+
+
+def seeded_policy(config: PolicyConfig, seed: int) -> CamVLALite:
+    """A new :class:`CamVLALite` whose initial weights are drawn from ``seed``.
+
+    torch seeds its global generator afresh in every process (``torch.initial_seed()`` differs run to
+    run), so a policy constructed before :func:`train` seeds would start from weights no run could
+    reproduce: two trainings of one seed then differ by far more than float noise. The global
+    generator is left as it was.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int):
+        raise ValueError(f"seed must be an integer, got {seed!r}")
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return CamVLALite(config)
 
 
 def _seed_everything(seed: int) -> None:

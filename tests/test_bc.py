@@ -111,6 +111,22 @@ def test_bc_debug_baseline(tmp_path, debug_lift_data):
 
 
 @pytest.mark.robosuite
+def test_two_trainings_of_one_seed_end_with_the_same_weights(tmp_path, debug_lift_data):
+    """From scratch, in two processes: the initial weights come from the training seed, not from the
+    generator torch seeds afresh in every process (a seed-1 run once measured 77% and then 97%)."""
+    import torch
+
+    weights = []
+    for name in ("first", "second"):
+        run_bc(tmp_path / name, "policy=baseline", "train.steps=2", data=debug_lift_data)
+        (path,) = (tmp_path / name / "runs" / "Lift_Panda").glob("*/train/policy.pt")
+        weights.append(torch.load(path, map_location="cpu", weights_only=False)["state_dict"])
+    assert weights[0].keys() == weights[1].keys()
+    for k in weights[0]:
+        assert torch.equal(weights[0][k], weights[1][k]), k
+
+
+@pytest.mark.robosuite
 def test_bc_debug_state_bound_reads_the_cube_quaternion_as_a_matrix(tmp_path, debug_lift_data):
     import torch
 

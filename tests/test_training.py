@@ -14,7 +14,7 @@ from torch.utils.data import Dataset
 
 from camvla_suite import geometry
 from policies import CamVLALite, PolicyConfig
-from policies.training import CHECKPOINT_NAME, POLICY_NAME, TrainConfig, lr_schedule, train
+from policies.training import CHECKPOINT_NAME, POLICY_NAME, TrainConfig, lr_schedule, seeded_policy, train
 from tests.fakes import tiny_policy_options
 
 INSTRUCTIONS = ("lift the cube", "open the door")
@@ -225,6 +225,25 @@ def test_resume_after_kill_matches_uninterrupted_run(tmp_path):
     assert torch.load(tmp_path / "killed" / CHECKPOINT_NAME, weights_only=True)["step"] == cfg.steps
     for (k, a), b in zip(reference.state_dict().items(), resumed.state_dict().values(), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=1e-6, msg=k)
+
+
+def test_seeded_policy_draws_its_initial_weights_from_the_seed_alone():
+    """torch seeds its global generator differently in every process: the initial weights must come
+    from the training seed, not from whatever state the generator is in."""
+    cfg = PolicyConfig.camvla(**TINY)
+    torch.manual_seed(1)
+    a = seeded_policy(cfg, 0)
+    after_a = torch.rand(3)
+    torch.manual_seed(2)
+    b = seeded_policy(cfg, 0)
+    c = seeded_policy(cfg, 1)
+    for (k, x), y in zip(a.state_dict().items(), b.state_dict().values(), strict=True):
+        assert torch.equal(x, y), k
+    assert any(not torch.equal(x, y) for x, y in zip(a.parameters(), c.parameters(), strict=True))
+    torch.manual_seed(1)
+    assert torch.equal(torch.rand(3), after_a)  # the caller's generator is left as it was
+    with pytest.raises(ValueError, match="seed must be an integer, got '0'"):
+        seeded_policy(cfg, "0")
 
 
 def test_resume_reads_a_checkpoint_that_predates_a_field_and_names_a_changed_one(tmp_path):
