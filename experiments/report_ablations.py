@@ -512,9 +512,14 @@ def pose_features_page(bc: dict[str, Runs], out: Path) -> str | None:
         header += ["rot err (deg)", "trans err (cm)"]
         names = [r["_run"] for r in have]
 
-        def draw(axes, have=have, names=names):
-            _bars(axes[0], names, {"unseen": [r["summary"]["success_unseen"] for r in have]}, "success unseen (%)")
-            _bars(axes[1], names, {"rotation": [r["summary"]["rot_err_deg"] for r in have]}, "rot err (deg)", 1.0)
+        unseen = [competence.rate_interval(_seeds_of(r), "success_unseen") for r in have]  # the table's cells
+        rot_err = [competence.mean_present(x["summary"]["rot_err_deg"] for x in _seeds_of(r)) for r in have]
+
+        def draw(axes, names=names, unseen=unseen, rot_err=rot_err):
+            rates = [None if u is None else u[0] for u in unseen]
+            spans = [None if u is None else u[1:] for u in unseen]
+            _bars(axes[0], names, {"unseen": rates}, "success unseen (%)", intervals={"unseen": spans})
+            _bars(axes[1], names, {"rotation": rot_err}, "closed-loop rot err (deg)", 1.0)
             for ax in axes:
                 ax.tick_params(axis="x", labelrotation=20)
 
