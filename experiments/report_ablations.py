@@ -491,10 +491,12 @@ def pose_features_page(bc: dict[str, Runs], out: Path) -> str | None:
     found = False
     for group, runs, have in _groups_with(bc, HEAD_VARIANTS):
         found = True
-        rows = []
+        rows, unseen, rot_err = [], [], []
         for r in have:
             seeds = _seeds_of(r)
             p = _policy_options(r)
+            unseen.append(competence.rate_interval(seeds, "success_unseen"))  # the plot's bars: the table's cells
+            rot_err.append(competence.mean_present(x["summary"]["rot_err_deg"] for x in seeds))
             rows.append(
                 [
                     r["_run"],
@@ -504,16 +506,13 @@ def pose_features_page(bc: dict[str, Runs], out: Path) -> str | None:
                     len(seeds),
                     competence.rate_cell(seeds, "success_seen"),
                     competence.rate_cell(seeds, "success_unseen"),
-                    num(competence.mean_present(x["summary"]["rot_err_deg"] for x in seeds)),
+                    num(rot_err[-1]),
                     num(competence.mean_present(x["summary"]["trans_err_cm"] for x in seeds)),
                 ]
             )
         header = ["run", "pose", "features", "detach", "seeds", "success seen", "success unseen"]
         header += ["rot err (deg)", "trans err (cm)"]
         names = [r["_run"] for r in have]
-
-        unseen = [competence.rate_interval(_seeds_of(r), "success_unseen") for r in have]  # the table's cells
-        rot_err = [competence.mean_present(x["summary"]["rot_err_deg"] for x in _seeds_of(r)) for r in have]
 
         def draw(axes, names=names, unseen=unseen, rot_err=rot_err):
             rates = [None if u is None else u[0] for u in unseen]

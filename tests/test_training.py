@@ -77,8 +77,7 @@ class SyntheticDemos(Dataset):
 
 
 def make_policy(seed: int = 0, **overrides) -> CamVLALite:
-    torch.manual_seed(seed)
-    return CamVLALite(PolicyConfig.camvla(**{**TINY, **overrides}))
+    return seeded_policy(PolicyConfig.camvla(**{**TINY, **overrides}), seed)
 
 
 def config(tmp_path, **overrides) -> TrainConfig:
