@@ -27,7 +27,8 @@ What the runner adds to the scripts' own resume:
 - **Archives** after every job that ran (``experiments/archive.py save`` of the campaign's
   ``archive`` folders that exist by then), so a finished run is in ``reports/runs/`` before the next job starts.
 - **Records** one JSON line per job in ``outputs/campaign/<campaign>/jobs.jsonl``: command, commit,
-  start, wall seconds, exit code; each job's output goes to ``.../logs/<job>.log``.
+  start, wall seconds, exit code (and ``runner_stopped`` when the runner itself was interrupted or
+  terminated mid-job, so that segment's time is kept too); each job's output goes to ``.../logs/<job>.log``.
 - **Stops** at the first job that fails, with its exit code.
 - **Shares a file between runners.** A runner holds a job while it runs it
   (``outputs/campaign/<campaign>/running/<job>.pid``, created exclusively; a file whose process
@@ -250,7 +251,8 @@ def status_lines(campaign: Campaign, root: Path = ROOT, state: Path = STATE) -> 
         record = history.get(job.name)
         last = ""
         if record:
-            last = f"  (last run {record['start']}, {record['wall_s'] / 60:.1f} min, exit {record['returncode']})"
+            ended = f"runner stopped ({record['runner_stopped']})" if "runner_stopped" in record else "exit"
+            last = f"  (last run {record['start']}, {record['wall_s'] / 60:.1f} min, {ended} {record['returncode']})"
         lines.append(f"  [{mark}] {job.name}{last}")
     return lines
 
@@ -539,17 +541,25 @@ def _run_job(
     start = dt.datetime.now().isoformat(timespec="seconds")
     print(f"[campaign] {start} {job.name}: {shlex.join(cmd)}", flush=True)
     t0 = time.monotonic()
+    code, stopped, interrupted = None, False, None
     with open(folder / "logs" / f"{job.name}.log", "a") as out:
         out.write(f"\n===== {start} commit {commit}: {shlex.join(cmd)}\n")
         out.flush()
-        code, stopped = _run(cmd, root, env, out, left_s)
+        try:
+            code, stopped = _run(cmd, root, env, out, left_s)
+        except BaseException as err:  # the runner is stopped (Ctrl-C, SIGTERM): its job's time still counts
+            interrupted = err
     wall = time.monotonic() - t0
     record = {"job": job.name, "commit": commit, "start": start, "wall_s": round(wall, 1), "returncode": code}
     if stopped:
         record["stopped_at_deadline"] = True
+    if interrupted is not None:
+        record["runner_stopped"] = type(interrupted).__name__
     record["command"] = shlex.join([job.script, *job.args])
     with open(folder / "jobs.jsonl", "a") as f:
         f.write(json.dumps(record) + "\n")
+    if interrupted is not None:
+        raise interrupted
     print(f"[campaign] {job.name}: exit {code} after {wall / 60:.1f} min", flush=True)
     # what finished is kept in git (reports/runs/) even when the job failed later on; a folder that a
     # later job creates is not there yet

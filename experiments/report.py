@@ -83,12 +83,16 @@ def _evaluations(root: Path) -> dict[tuple[Path, str | None], list[Path]]:
     return {key: [p for _, p in sorted(paths)] for key, paths in sorted(found.items(), key=lambda kv: str(kv[0]))}
 
 
-def _wall_seconds(run_json: Path) -> float | None:
-    """A training's wall time (data, training with selection, evaluation: ``run.json``'s ``stages_s``)."""
+def _wall_seconds(run_json: Path) -> tuple[float | None, bool]:
+    """A training's wall time (data, training with selection, evaluation: ``run.json``'s ``stages_s``),
+    and whether it is the whole of it: a training resumed across sessions counts its earlier calls
+    only since trainings record ``seconds_total``; before that, only its last call."""
     if not run_json.is_file():
-        return None
-    stages = json.loads(run_json.read_text()).get("stages_s")
-    return float(sum(stages.values())) if stages else None
+        return None, False
+    info = json.loads(run_json.read_text())
+    stages = info.get("stages_s")
+    whole = bool(info.get("train_reused_from")) or "seconds_total" in info.get("train", {})
+    return (float(sum(stages.values())) if stages else None), whole
 
 
 def load_bc(root: Path) -> dict[str, list[dict]]:
@@ -104,7 +108,7 @@ def load_bc(root: Path) -> dict[str, list[dict]]:
         res["_seeds"] = [res, *(load_results(p) for p in paths[1:])]
         for seed_res, path in zip(res["_seeds"], paths, strict=True):  # each training's folder and wall time
             seed_res["_dir"] = str(path.parents[2] if task else path.parents[1])
-            seed_res["_wall_s"] = _wall_seconds(Path(seed_res["_dir"]) / "run.json")
+            seed_res["_wall_s"], seed_res["_wall_whole"] = _wall_seconds(Path(seed_res["_dir"]) / "run.json")
         seed_dir = paths[0].parents[2] if task else paths[0].parents[1]  # the run folder or its seed<k>
         is_seed = seed_dir != run_dir
         info_path = seed_dir / "run.json"

@@ -95,18 +95,25 @@ def mean_success(results: dict) -> float:
 
 def compute_note(runs: Iterable[dict]) -> list[str]:
     """How long the finished runs behind a table took on this machine: the sum of their wall times
-    (a multi-task training counted once), and how many had none recorded."""
-    walls = {r["_dir"]: r.get("_wall_s") for run in runs for r in run.get("_seeds", [run]) if "_dir" in r}
-    known = [w for w in walls.values() if w is not None]
+    (a multi-task training counted once), how many had none recorded, and whether it is a lower bound
+    (runs from before trainings resumed across sessions recorded their earlier sessions)."""
+    seeds = {r["_dir"]: r for run in runs for r in run.get("_seeds", [run]) if "_dir" in r}
+    known = [r for r in seeds.values() if r.get("_wall_s") is not None]
     if not known:
         return []
-    unknown = len(walls) - len(known)
+    unknown = len(seeds) - len(known)
+    partial = sum(not r.get("_wall_whole", True) for r in known)
     runs_text = f"{len(known)} run{'s' * (len(known) != 1)}"
     note = (
         f"Compute: {runs_text} (one per training seed; an evaluation-only run on another's weights counts its "
-        f"evaluation), {sum(known) / 3600:.1f} h of wall time on the 2-core CPU (data, training with checkpoint "
-        "selection, evaluation" + (f"; {unknown} runs without a record)." if unknown else ").")
+        f"evaluation), {sum(r['_wall_s'] for r in known) / 3600:.1f} h of wall time on the 2-core CPU (data, "
+        "training with checkpoint selection, evaluation" + (f"; {unknown} runs without a record)." if unknown else ").")
     )
+    if partial:
+        note += (
+            f" A lower bound: {partial} of these trained before a resumed training recorded its earlier "
+            "sessions, and any of them that was resumed counts only its last session's training."
+        )
     return [note, ""]
 
 

@@ -373,8 +373,10 @@ def _checkpoint(
     n_data: int,
     rng_per_rank: list | None = None,
     ema: _EMA | None = None,
+    elapsed_s: float = 0.0,
 ) -> dict[str, Any]:
-    """The training state; ``rng_per_rank``: every rank's RNG state under DDP (``rng`` is rank 0's)."""
+    """The training state; ``rng_per_rank``: every rank's RNG state under DDP (``rng`` is rank 0's);
+    ``elapsed_s``: the wall seconds the run has trained for up to here, over all its resumed calls."""
     extra = {} if rng_per_rank is None else {"rng_per_rank": rng_per_rank}
     if ema is not None:
         extra["ema"] = ema.state_dict()
@@ -391,14 +393,16 @@ def _checkpoint(
         "batch_size": cfg.batch_size,
         "dataset_len": n_data,
         "world_size": 1 if rng_per_rank is None else len(rng_per_rank),
+        "elapsed_s": elapsed_s,
         **extra,
     }
 
 
 def _restore(
     path: Path, policy, optimizer, scheduler, cfg: TrainConfig, n_data: int, ranks: _Ranks, ema: _EMA | None = None
-) -> int:
-    """Load ``path`` into the objects; returns the step it was written at.
+) -> tuple[int, float]:
+    """Load ``path`` into the objects; returns the step it was written at and the wall seconds
+    trained up to it (0 for a checkpoint that predates that field).
 
     Each rank restores its own RNG state when the world size is the one the checkpoint was written
     with; otherwise rank 0 restores rank 0's and the other ranks keep their fresh ``seed + rank`` streams.
@@ -436,7 +440,7 @@ def _restore(
         _set_rng_state(ckpt["rng_per_rank"][ranks.rank])
     elif ranks.main:
         _set_rng_state(ckpt["rng"])
-    return int(ckpt["step"])
+    return int(ckpt["step"]), float(ckpt.get("elapsed_s", 0.0))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -633,7 +637,9 @@ def train(
     Returns:
         ``train/loss`` (mean over the last log interval), the other ``train/*`` metrics of that
         interval, ``valid/*`` of the last evaluation (all means over the ranks, the same on every
-        rank), ``steps`` (total reached), ``seconds`` (this call's wall time).
+        rank), ``steps`` (total reached), ``seconds`` (this call's wall time) and ``seconds_total``
+        (the run's: this call's plus the earlier calls' up to the checkpoint it resumed from; the
+        work an interrupted call did after its last checkpoint is redone, so it is not counted).
 
     Raises:
         FileExistsError: ``resume=False`` and ``out_dir/checkpoint.pt`` exists.
@@ -673,9 +679,9 @@ def train(
     optimizer = make_optimizer(policy, cfg, device)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_schedule(s, cfg) / cfg.lr)
     ema = _EMA(policy, cfg.ema) if cfg.ema > 0 else None
-    step = 0
+    step, earlier_s = 0, 0.0  # earlier_s: the wall seconds of the calls this one resumes
     if resume:
-        step = _restore(ckpt_path, policy, optimizer, scheduler, cfg, n_data, ranks, ema)
+        step, earlier_s = _restore(ckpt_path, policy, optimizer, scheduler, cfg, n_data, ranks, ema)
         if main:
             logger.info("resumed %s at step %d", ckpt_path, step)
     model: torch.nn.Module = policy
@@ -782,7 +788,18 @@ def train(
                     dist.all_gather_object(rng_per_rank, _rng_state())
                 if main:
                     atomic_torch_save(
-                        _checkpoint(policy, optimizer, scheduler, step, cfg, n_data, rng_per_rank, ema), ckpt_path
+                        _checkpoint(
+                            policy,
+                            optimizer,
+                            scheduler,
+                            step,
+                            cfg,
+                            n_data,
+                            rng_per_rank,
+                            ema,
+                            elapsed_s=earlier_s + time.perf_counter() - start_time,
+                        ),
+                        ckpt_path,
                     )
                     logger.info("checkpoint at step %d: %s", step, ckpt_path)
                 if ranks.distributed:
@@ -816,4 +833,12 @@ def train(
     if main:
         logger.info("trained to step %d in %.1f s; policy saved to %s", step, seconds, out_dir / POLICY_NAME)
     selected = {"selected_step": chosen["step"]} if main and history else {}
-    return {**last_train, **last_valid, **selected, "steps": step, "seconds": seconds, "precision": precision}
+    return {
+        **last_train,
+        **last_valid,
+        **selected,
+        "steps": step,
+        "seconds": seconds,
+        "seconds_total": earlier_s + seconds,
+        "precision": precision,
+    }

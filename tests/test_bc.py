@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "experiments"))
@@ -71,11 +72,14 @@ def test_bc_debug_runs_end_to_end_and_resumes(tmp_path):
     # a longer run resumes from step 4 and reuses the cached demos and views
     cached = sorted((tmp_path / "data").rglob("*.hdf5"))
     stamps = [p.stat().st_mtime_ns for p in cached]
+    trained_s = torch.load(run / "train" / "checkpoint.pt", weights_only=True)["elapsed_s"]
     resumed = run_bc(tmp_path, "train.steps=6", "resume=true")
     log = resumed.stdout + resumed.stderr
     assert "resumed" in log and "at step 4" in log
     assert [p.stat().st_mtime_ns for p in cached] == stamps and len(cached) == 1 + 5  # demos + train45 views
-    assert json.loads((run / "run.json").read_text())["train"]["steps"] == 6
+    info = json.loads((run / "run.json").read_text())
+    assert info["train"]["steps"] == 6
+    assert info["stages_s"]["train_s"] >= round(trained_s, 1) > 0  # the first call's training counts too
 
     # evaluate.py on the saved policy: env and training views come from run.json
     cmd = [

@@ -160,6 +160,25 @@ def test_until_starts_only_jobs_that_fit_and_stops_the_running_one_at_the_deadli
     assert (root / "out" / "u.json").is_file()
 
 
+def test_a_runner_stopped_mid_job_records_that_segment_before_it_stops(root: Path, monkeypatch):
+    # SIGTERM of the runner is SystemExit (main's handler) raised while it waits on its job
+    def terminated(cmd, cwd, env, out, timeout_s):
+        campaign.time.sleep(0.2)
+        raise SystemExit(143)
+
+    monkeypatch.setattr(campaign, "_run", terminated)
+    plan = campaign.load_campaign(
+        _file(root, [{"name": "t", "run": "job.py out/t.json", "done": "out/t.json"}]), scripts=root / "experiments"
+    )
+    state = root / "state"
+    with pytest.raises(SystemExit):
+        campaign.run_campaign(plan, tree=root, commit="x", root=root, state=state)
+    (record,) = [json.loads(line) for line in (state / "plan" / "jobs.jsonl").read_text().splitlines()]
+    assert record["job"] == "t" and record["runner_stopped"] == "SystemExit" and record["returncode"] is None
+    assert record["wall_s"] >= 0.2
+    assert "runner stopped (SystemExit)" in campaign.status_lines(plan, root=root, state=state)[1]
+
+
 def test_the_job_stopped_at_the_deadline_takes_its_workers_with_it(root: Path):
     # the job forks a worker into its process group, as eval workers and SubprocVecEnv do; SIGTERM
     # is ignored by both, so only the SIGKILL of the whole group after the grace period ends them

@@ -170,6 +170,9 @@ def test_ablation_pages_from_fake_runs(tmp_path):
         write(lift / "baseline-train30" / f"seed{seed}" / "eval" / "results.json", res)
     stages = {"data_s": 60.0, "train_s": 1800.0, "eval_s": 300.0}  # seed 1's wall time: 36 min
     write(lift / "baseline-train30" / "seed1" / "run.json", {"name": "baseline-train30/seed1", "stages_s": stages})
+    # seed 0 was trained since resumed trainings record their earlier sessions (seconds_total): 24 min
+    whole = {"config": {"name": "baseline-train30"}, "stages_s": {"train_s": 1440.0}, "train": {"seconds_total": 1.0}}
+    write(lift / "baseline-train30" / "seed0" / "run.json", whole)
     for name, success in (("baseline", 0.25), ("camvla", 0.5)):
         write(
             bc / "Stack_Panda" / name / "eval" / "results.json",
@@ -229,7 +232,9 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     # of 20 seen episodes), and 15 vs 30 deg on the views neither trained on
     assert "| camvla-train30 | baseline-train30 | seen | 20 | 5 | 0 | 50.0% | 25.0% | 0.062 | 1 |" in density
     assert "| baseline | baseline-train30 | unseen |" in density
-    assert "Compute: 1 run (" in density and "0.6 h of wall time" in density and "; 5 runs without a record)" in density
+    assert "Compute: 2 runs (" in density and "1.0 h of wall time" in density
+    assert "; 4 runs without a record)" in density
+    assert "A lower bound: 1 of these trained before a resumed training recorded its earlier sessions" in density
     assert (
         "Not run yet: camvla_dagger-train30, baseline-train45, camvla-train45, camvla_dagger-train45."
         in pages["density.md"]

@@ -226,6 +226,22 @@ def test_resume_after_kill_matches_uninterrupted_run(tmp_path):
         torch.testing.assert_close(a, b, rtol=0, atol=1e-6, msg=k)
 
 
+def test_a_resumed_run_counts_the_wall_time_of_the_calls_before_it(tmp_path):
+    """A run that spans sessions reports its whole training time: each checkpoint carries the wall
+    seconds trained up to it, and the resumed call adds its own."""
+    ds = SyntheticDemos(16)
+    cfg = config(tmp_path, steps=4, warmup_steps=0, checkpoint_every=2)
+    first = train(make_policy(), ds, cfg)
+    path = tmp_path / "run" / CHECKPOINT_NAME
+    ckpt = torch.load(path, weights_only=True)
+    assert 0 < ckpt["elapsed_s"] <= first["seconds"] == first["seconds_total"]
+    ckpt["step"], ckpt["elapsed_s"] = 2, 3600.0  # as if the first call had trained for an hour
+    torch.save(ckpt, path)
+    resumed = train(make_policy(), ds, cfg, resume=True)
+    assert resumed["seconds_total"] == pytest.approx(3600.0 + resumed["seconds"])
+    assert 3600.0 < torch.load(path, weights_only=True)["elapsed_s"] <= resumed["seconds_total"]
+
+
 def test_seeded_policy_draws_its_initial_weights_from_the_seed_alone():
     """torch seeds its global generator differently in every process: the initial weights must come
     from the training seed, not from whatever state the generator is in."""
@@ -253,10 +269,12 @@ def test_resume_reads_a_checkpoint_that_predates_a_field_and_names_a_changed_one
     train(make_policy(), ds, cfg)
     path = tmp_path / "run" / CHECKPOINT_NAME
     ckpt = torch.load(path, weights_only=True)
-    del ckpt["policy_config"]["object_rotation"], ckpt["policy_config"]["object_quat_slots"]
+    del ckpt["policy_config"]["object_rotation"], ckpt["policy_config"]["object_quat_slots"], ckpt["elapsed_s"]
     ckpt["step"] = 2
     torch.save(ckpt, path)
-    assert train(make_policy(), ds, cfg, resume=True)["steps"] == 4
+    resumed = train(make_policy(), ds, cfg, resume=True)
+    assert resumed["steps"] == 4
+    assert resumed["seconds_total"] == resumed["seconds"]  # no earlier time recorded: none is made up
     with pytest.raises(ValueError, match=r"'chunk': \(4, 5\)"):
         train(make_policy(chunk=5), ds, cfg, resume=True)
 
