@@ -67,10 +67,11 @@ def test_ranks_end_with_bit_identical_parameters_and_metrics(ddp_root):
         rank0, rank1 = state(ddp_root, run, 0), state(ddp_root, run, 1)
         for k, v in rank0.items():
             assert torch.equal(v, rank1[k]), (run, k)
-        assert info(ddp_root, run, 0)["result"] == {
-            **info(ddp_root, run, 1)["result"],
-            "seconds": info(ddp_root, run, 0)["result"]["seconds"],
-        }, run  # all-reduced: the same on every rank
+        timing = ("seconds", "seconds_total")  # each rank's own wall clock
+        result0, result1 = (
+            {k: v for k, v in info(ddp_root, run, r)["result"].items() if k not in timing} for r in (0, 1)
+        )
+        assert result0 == result1, run  # all-reduced: the same on every rank
 
 
 def test_only_rank_0_writes(ddp_root):
