@@ -471,7 +471,7 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages: dic
     resume = bool(cfg.resume) and (run_dir / "train" / CHECKPOINT_NAME).is_file()
     start = time.perf_counter()
     source = weights_source(cfg)
-    earlier_s = 0.0  # a resumed training's wall seconds before this call
+    earlier_s = 0.0  # a resumed training's wall seconds before this call (0 where they are unknown)
     if source is None and (run_dir / "train" / "reused.json").is_file():  # a run saved with another's weights
         source = Path(json.loads((run_dir / "train" / "reused.json").read_text())["from"])
     if source is not None:
@@ -504,7 +504,8 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages: dic
         train_metrics = train(policy, train_ds, train_cfg, valid_dataset=valid_ds, resume=resume, selector=selector)
         if not is_rank_zero():
             return {}
-        earlier_s = train_metrics["seconds_total"] - train_metrics["seconds"]
+        if train_metrics["seconds_total"] is not None:
+            earlier_s = train_metrics["seconds_total"] - train_metrics["seconds"]
     stages["train_s"] = round(time.perf_counter() - start + earlier_s, 1)  # training and checkpoint selection
     start = time.perf_counter()
     policy_path = run_dir / "train" / POLICY_NAME

@@ -86,12 +86,13 @@ def _evaluations(root: Path) -> dict[tuple[Path, str | None], list[Path]]:
 def _wall_seconds(run_json: Path) -> tuple[float | None, bool]:
     """A training's wall time (data, training with selection, evaluation: ``run.json``'s ``stages_s``),
     and whether it is the whole of it: a training resumed across sessions counts its earlier calls
-    only since trainings record ``seconds_total``; before that, only its last call."""
+    only where its training records ``seconds_total`` (None, or absent in runs from before that
+    record: only the calls since the last resume that did not know the earlier time)."""
     if not run_json.is_file():
         return None, False
     info = json.loads(run_json.read_text())
     stages = info.get("stages_s")
-    whole = bool(info.get("train_reused_from")) or "seconds_total" in info.get("train", {})
+    whole = bool(info.get("train_reused_from")) or info.get("train", {}).get("seconds_total") is not None
     return (float(sum(stages.values())) if stages else None), whole
 
 

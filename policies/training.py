@@ -373,10 +373,11 @@ def _checkpoint(
     n_data: int,
     rng_per_rank: list | None = None,
     ema: _EMA | None = None,
-    elapsed_s: float = 0.0,
+    elapsed_s: float | None = 0.0,
 ) -> dict[str, Any]:
     """The training state; ``rng_per_rank``: every rank's RNG state under DDP (``rng`` is rank 0's);
-    ``elapsed_s``: the wall seconds the run has trained for up to here, over all its resumed calls."""
+    ``elapsed_s``: the wall seconds the run has trained for up to here, over all its resumed calls
+    (None once a call resumed from a checkpoint that did not record them: unknown from then on)."""
     extra = {} if rng_per_rank is None else {"rng_per_rank": rng_per_rank}
     if ema is not None:
         extra["ema"] = ema.state_dict()
@@ -400,9 +401,9 @@ def _checkpoint(
 
 def _restore(
     path: Path, policy, optimizer, scheduler, cfg: TrainConfig, n_data: int, ranks: _Ranks, ema: _EMA | None = None
-) -> tuple[int, float]:
+) -> tuple[int, float | None]:
     """Load ``path`` into the objects; returns the step it was written at and the wall seconds
-    trained up to it (0 for a checkpoint that predates that field).
+    trained up to it (None when unknown: a checkpoint that predates that field, or one of its resumes).
 
     Each rank restores its own RNG state when the world size is the one the checkpoint was written
     with; otherwise rank 0 restores rank 0's and the other ranks keep their fresh ``seed + rank`` streams.
@@ -440,7 +441,8 @@ def _restore(
         _set_rng_state(ckpt["rng_per_rank"][ranks.rank])
     elif ranks.main:
         _set_rng_state(ckpt["rng"])
-    return int(ckpt["step"]), float(ckpt.get("elapsed_s", 0.0))
+    elapsed = ckpt.get("elapsed_s")
+    return int(ckpt["step"]), None if elapsed is None else float(elapsed)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -639,7 +641,8 @@ def train(
         interval, ``valid/*`` of the last evaluation (all means over the ranks, the same on every
         rank), ``steps`` (total reached), ``seconds`` (this call's wall time) and ``seconds_total``
         (the run's: this call's plus the earlier calls' up to the checkpoint it resumed from; the
-        work an interrupted call did after its last checkpoint is redone, so it is not counted).
+        work an interrupted call did after its last checkpoint is redone, so it is not counted; None
+        when a checkpoint in the chain did not record its time).
 
     Raises:
         FileExistsError: ``resume=False`` and ``out_dir/checkpoint.pt`` exists.
@@ -679,7 +682,7 @@ def train(
     optimizer = make_optimizer(policy, cfg, device)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_schedule(s, cfg) / cfg.lr)
     ema = _EMA(policy, cfg.ema) if cfg.ema > 0 else None
-    step, earlier_s = 0, 0.0  # earlier_s: the wall seconds of the calls this one resumes
+    step, earlier_s = 0, 0.0  # earlier_s: the wall seconds of the calls this one resumes (None: unknown)
     if resume:
         step, earlier_s = _restore(ckpt_path, policy, optimizer, scheduler, cfg, n_data, ranks, ema)
         if main:
@@ -797,7 +800,7 @@ def train(
                             n_data,
                             rng_per_rank,
                             ema,
-                            elapsed_s=earlier_s + time.perf_counter() - start_time,
+                            elapsed_s=None if earlier_s is None else earlier_s + time.perf_counter() - start_time,
                         ),
                         ckpt_path,
                     )
@@ -839,6 +842,6 @@ def train(
         **selected,
         "steps": step,
         "seconds": seconds,
-        "seconds_total": earlier_s + seconds,
+        "seconds_total": None if earlier_s is None else earlier_s + seconds,
         "precision": precision,
     }

@@ -165,6 +165,9 @@ def test_ablation_pages_from_fake_runs(tmp_path):
         ("camvla-rotonly", 0.25, True),
     ):
         write(lift / name / "eval" / "results.json", fake_results(name, lambda a, s=success: s, with_head=head))
+    hour = {"stages_s": {"train_s": 3600.0}, "train": {"seconds_total": 1.0}}
+    hour["config"] = {"name": "camvla-rotonly", "policy": {"geo_rotation_only": True}}
+    write(lift / "camvla-rotonly" / "run.json", hour)  # the pose page says what its runs took
     for seed, success in ((0, 0.25), (1, 0.75)):  # a seeds=[0,1] run
         res = fake_results("baseline-train30", lambda a, s=success: s, with_head=False)
         write(lift / "baseline-train30" / f"seed{seed}" / "eval" / "results.json", res)
@@ -262,6 +265,7 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     head = pages["pose_features.md"]
     assert "| camvla-rotonly | rotation only | encoder | no | 1 | 25.0% [3.7, 74.4] (5/20) |" in head
     assert "| camvla-rotonly | camvla | seen | 20 | 0 | 10 |" in head  # 25% vs 75%, paired
+    assert "Compute: 1 run (" in head and "1.0 h of wall time" in head and "A lower bound" not in head
     assert "| camvla | 75.0% | 75.0% | 25.0% | 25.0% |" in pages["drift.md"]
     assert "| camvla | 75.0% | 50.0% (3.0 deg) | n/a |" in pages["off_orbit.md"]
     for png in out.glob("*.png"):

@@ -274,7 +274,8 @@ def test_resume_reads_a_checkpoint_that_predates_a_field_and_names_a_changed_one
     torch.save(ckpt, path)
     resumed = train(make_policy(), ds, cfg, resume=True)
     assert resumed["steps"] == 4
-    assert resumed["seconds_total"] == resumed["seconds"]  # no earlier time recorded: none is made up
+    assert resumed["seconds_total"] is None  # no earlier time recorded: unknown, none is made up
+    assert torch.load(path, weights_only=True)["elapsed_s"] is None  # and it stays unknown on later resumes
     with pytest.raises(ValueError, match=r"'chunk': \(4, 5\)"):
         train(make_policy(chunk=5), ds, cfg, resume=True)
 
