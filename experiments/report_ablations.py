@@ -535,6 +535,9 @@ def pose_features_page(bc: dict[str, Runs], out: Path) -> str | None:
         tests = competence.comparisons(seeded, [(n, "camvla") for n in HEAD_VARIANTS[1:]])
         if tests:
             lines += ["Against CamVLA (6-DoF, encoder features, no detach), on identical episodes:", "", tests, ""]
+        detach = competence.comparisons(seeded, [("camvla-fused-detach", "camvla-fused")])
+        if detach:
+            lines += ["Detach with fused features (the other half of features x detach):", "", detach, ""]
         lines += compute_note(have)
         missing = [n for n in HEAD_VARIANTS if n not in runs]
         lines += missing_note([n for n in missing if "rotonly" in n], "python experiments/bc.py -m ablation=pose")

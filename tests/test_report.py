@@ -163,6 +163,8 @@ def test_ablation_pages_from_fake_runs(tmp_path):
         ("camvla_dagger", 1.0, True),
         ("camvla-train30", 0.5, True),
         ("camvla-rotonly", 0.25, True),
+        ("camvla-fused", 0.75, True),
+        ("camvla-fused-detach", 0.5, True),
     ):
         write(lift / name / "eval" / "results.json", fake_results(name, lambda a, s=success: s, with_head=head))
     hour = {"stages_s": {"train_s": 3600.0}, "train": {"seconds_total": 1.0}}
@@ -266,6 +268,7 @@ def test_ablation_pages_from_fake_runs(tmp_path):
     assert "| camvla-rotonly | rotation only | encoder | no | 1 | 25.0% [3.7, 74.4] (5/20) |" in head
     assert "| camvla-rotonly | camvla | seen | 20 | 0 | 10 |" in head  # 25% vs 75%, paired
     assert "Compute: 1 run (" in head and "1.0 h of wall time" in head and "A lower bound" not in head
+    assert "| camvla-fused-detach | camvla-fused | seen | 20 | 0 | 5 |" in head  # detach within fused features
     assert "| camvla | 75.0% | 75.0% | 25.0% | 25.0% |" in pages["drift.md"]
     assert "| camvla | 75.0% | 50.0% (3.0 deg) | n/a |" in pages["off_orbit.md"]
     for png in out.glob("*.png"):
