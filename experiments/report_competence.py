@@ -22,6 +22,7 @@ from camvla_suite.stats import (
     format_rate,
     format_seeds,
     mcnemar,
+    mean_difference,
     paired_seeds,
     seed_summary,
     sign_flip_test,
@@ -188,12 +189,18 @@ def table(rows: list[dict]) -> str:
 VARIANTS = ("baseline", "camvla", "camvla_dagger", "camvla_star", "camvla_ddagger")
 
 
-def over_seeds(values: list) -> str:
-    """A rate over seeds (mean +- std [t-interval]), or one seed's rate; n/a when missing."""
+def over_seeds(values: list, signed: bool = False) -> str:
+    """A rate over seeds (mean +- std [t-interval]), or one seed's rate; n/a when missing.
+
+    ``signed``: a quantity that may leave [0, 1], such as a relative drop (negative when the unseen
+    views did better): its t-interval is not clipped to a rate's range.
+    """
     values = [v for v in values if v is not None]
     if not values:
         return "n/a"
-    return format_rate(values[0]) if len(values) == 1 else format_seeds(seed_summary(values))
+    if len(values) == 1:
+        return format_rate(values[0])
+    return format_seeds(mean_difference(values) if signed else seed_summary(values))
 
 
 def variants_table(rows: list[dict]) -> str:
@@ -213,7 +220,7 @@ def variants_table(rows: list[dict]) -> str:
         p = {**trained, **results[0].get("policy", {})}
         p.setdefault("hand_eye_at_execution", trained.get("hand_eye", "n/a"))
         cells = [over_seeds([r["summary"][k] for r in results]) for k in ("success_seen", "success_unseen")]
-        drop = over_seeds([r["summary"].get("relative_drop_mean") for r in results])
+        drop = over_seeds([r["summary"].get("relative_drop_mean") for r in results], signed=True)
         rot = mean_present(r["summary"]["rot_err_deg"] for r in results)
         lines.append(
             f"| {name} | {p.get('state_frame', 'base')} | {p.get('action_frame', 'base')} | "
@@ -239,7 +246,7 @@ def drops_table(rows: list[dict]) -> str:
         if any(set(d) != set(intervals) for d in per_seed):
             continue  # another training grid: another set of intervals
         cells = [format_rate(mean_present(d[i] for d in per_seed)) for i in intervals]
-        mean = over_seeds([r["summary"]["relative_drop_mean"] for r in row["results"]])
+        mean = over_seeds([r["summary"]["relative_drop_mean"] for r in row["results"]], signed=True)
         lines.append(f"| {row['name']} | {len(per_seed)} | **{mean}** | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -276,10 +283,17 @@ def comparisons(rows: list[dict], pairs: list[tuple[str, str]]) -> str:
     return "\n".join(lines) if len(lines) > 2 else ""
 
 
-def page(roots: Path | list[Path], pairs: list[tuple[str, str]] | None = None) -> str | None:
-    """The page: one table per root (the first is the main comparison), then the paired tests."""
+#: The task of this page (issue 10's ladder). A root may hold other tasks' runs too (outputs/competence
+#: holds the five of the tasks table), whose run names repeat (``camvla``, ``baseline``): they are not
+#: read here, or one task's runs would stand in for another's in the variants table and the pairs.
+TASK = "Lift_Panda"
+
+
+def page(roots: Path | list[Path], pairs: list[tuple[str, str]] | None = None, task: str = TASK) -> str | None:
+    """The page: one table per root (the first is the main comparison), then the paired tests; only
+    the runs of ``task`` (``<task>_<robot>``, the folder under each root)."""
     roots = [roots] if isinstance(roots, Path) else [Path(r) for r in roots]
-    by_root = [(root, load_rows(root)) for root in roots if root.is_dir()]
+    by_root = [(root, [r for r in load_rows(root) if r["group"] == task]) for root in roots if root.is_dir()]
     by_root = [(root, rows) for root, rows in by_root if rows]
     if not by_root:
         return None

@@ -14,7 +14,7 @@ import report_competence  # noqa: E402
 VIEWS = [(0.0, True), (5.0, False)]
 
 
-def _run(folder: Path, variant: str, wins: dict[float, list[bool]], seed: int = 0) -> None:
+def _run(folder: Path, variant: str, wins: dict[float, list[bool]], seed: int = 0, drop: float | None = None) -> None:
     """A finished bc.py run: run.json and eval/results.json with per-episode outcomes."""
     episodes = [
         {"azimuth_deg": az, "seed": 1_000_000 + j, "success": ok}
@@ -25,6 +25,7 @@ def _run(folder: Path, variant: str, wins: dict[float, list[bool]], seed: int = 
     rate = {seen: sum(wins[az]) / len(wins[az]) for az, seen in VIEWS}
     summary = {"success_seen": rate[True], "success_unseen": rate[False], "success_all": None, "views": 2}
     summary["rot_err_deg"] = 2.0 if variant == "camvla" else None
+    summary["relative_drop_mean"] = drop
     (folder / "eval").mkdir(parents=True)
     (folder / "eval" / "results.json").write_text(
         json.dumps({"summary": summary, "per_view": per_view, "episodes": episodes})
@@ -74,3 +75,35 @@ def test_page_has_a_table_per_root_and_the_paired_test(roots):
 
 def test_page_without_runs_is_none(tmp_path):
     assert report_competence.page([tmp_path / "nothing"]) is None
+
+
+def test_other_tasks_runs_of_the_same_name_stay_off_the_page(roots):
+    """outputs/competence holds every task of the tasks table, and their run names repeat: Stack's
+    camvla (all failures here) must not stand in for Lift's in the rows, Table 6 or the pairs."""
+    stack = roots[0] / "Stack_Panda"
+    for seed in (0, 1):
+        for variant in ("camvla", "baseline"):
+            _run(stack / variant / f"seed{seed}", variant, {0.0: [False] * 4, 5.0: [False] * 4}, seed=seed)
+    text = report_competence.page(roots, [("camvla", "baseline")])
+    assert text == report_competence.page(roots, [("camvla", "baseline")], task="Lift_Panda")
+    camvla = next(line for line in text.splitlines() if line.startswith("| camvla |"))
+    assert "87.5%" in camvla and "0.0%" not in camvla
+    seen = next(line for line in text.splitlines() if line.startswith("| camvla | baseline | seen |"))
+    assert seen.split("|")[4:7] == [" 8 ", " 2 ", " 0 "]
+    assert "87.5%" not in report_competence.page(roots, [("camvla", "baseline")], task="Stack_Panda")
+
+
+def test_a_relative_drop_over_seeds_may_be_negative_and_its_interval_is_not_clipped(tmp_path):
+    """The unseen views may do better than their neighbours (a negative drop): the mean +- std and the
+    t-interval of two seeds' drops, -2% and +10%, are printed as they are."""
+    lift = tmp_path / "competence" / "Lift_Panda"
+    outcomes = {0.0: [True] * 4, 5.0: [True] * 4}
+    _run(lift / "camvla" / "seed0", "camvla", outcomes, drop=-0.02)
+    _run(lift / "camvla" / "seed1", "camvla", outcomes, seed=1, drop=0.10)
+    _run(lift / "baseline" / "seed0", "baseline", outcomes, drop=0.0)
+    table = report_competence.variants_table(report_competence.load_rows(lift.parent))
+    line = next(line for line in table.splitlines() if line.startswith("| camvla |"))
+    # mean 4.0%, std 8.5 points, t(1 dof) half-width 12.706 * 8.485 / sqrt(2) = 76.2 points
+    assert "4.0% +- 8.5 [-72.2, 80.2]" in line
+    with pytest.raises(ValueError, match="rates must be in"):
+        report_competence.over_seeds([-0.02, 0.10])  # a success rate below 0 is still bad input
