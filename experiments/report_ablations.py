@@ -243,7 +243,7 @@ def density_page(bc: dict[str, Runs], out: Path, drop_table) -> str | None:
                         len(results),
                         competence.rate_cell(results, "success_seen"),
                         competence.rate_cell(results, "success_unseen"),
-                        competence.over_seeds([r["summary"]["relative_drop_mean"] for r in results], signed=True),
+                        competence.drop_over_seeds(results),
                         num(rot),
                         num(trans),
                     ]

@@ -31,10 +31,12 @@ from camvla_suite.stats import (
 from evaluation import load_results
 
 
-def load_rows(root: Path) -> list[dict]:
-    """One entry per run (a seeds run counts once): its name, config and per-seed results."""
+def load_rows(root: Path, task: str | None = None) -> list[dict]:
+    """One entry per run (a seeds run counts once): its name, config and per-seed results; only the
+    runs of ``task`` (the ``<task>_<robot>`` folder under ``root``) unless it is None."""
     rows = []
-    for task_dir in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in ("hydra", "multirun")):
+    skip = ("hydra", "multirun")
+    for task_dir in sorted(p for p in root.iterdir() if p.is_dir() and p.name not in skip and task in (None, p.name)):
         for run in sorted(p for p in task_dir.iterdir() if p.is_dir()):
             seeds = run / "seeds.json"
             if seeds.is_file():
@@ -203,6 +205,11 @@ def over_seeds(values: list, signed: bool = False) -> str:
     return format_seeds(mean_difference(values) if signed else seed_summary(values))
 
 
+def drop_over_seeds(results: list[dict]) -> str:
+    """The mean relative drop of a run's seeds (``summary.relative_drop_mean``), a signed ratio."""
+    return over_seeds([r["summary"].get("relative_drop_mean") for r in results], signed=True)
+
+
 def variants_table(rows: list[dict]) -> str:
     """Paper Table 6 from the runs named after the five variants: frames, execution source, success
     and relative drop over seeds, and the head's closed-loop error."""
@@ -220,7 +227,7 @@ def variants_table(rows: list[dict]) -> str:
         p = {**trained, **results[0].get("policy", {})}
         p.setdefault("hand_eye_at_execution", trained.get("hand_eye", "n/a"))
         cells = [over_seeds([r["summary"][k] for r in results]) for k in ("success_seen", "success_unseen")]
-        drop = over_seeds([r["summary"].get("relative_drop_mean") for r in results], signed=True)
+        drop = drop_over_seeds(results)
         rot = mean_present(r["summary"]["rot_err_deg"] for r in results)
         lines.append(
             f"| {name} | {p.get('state_frame', 'base')} | {p.get('action_frame', 'base')} | "
@@ -246,7 +253,7 @@ def drops_table(rows: list[dict]) -> str:
         if any(set(d) != set(intervals) for d in per_seed):
             continue  # another training grid: another set of intervals
         cells = [format_rate(mean_present(d[i] for d in per_seed)) for i in intervals]
-        mean = over_seeds([r["summary"]["relative_drop_mean"] for r in row["results"]], signed=True)
+        mean = drop_over_seeds(row["results"])
         lines.append(f"| {row['name']} | {len(per_seed)} | **{mean}** | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -293,7 +300,7 @@ def page(roots: Path | list[Path], pairs: list[tuple[str, str]] | None = None, t
     """The page: one table per root (the first is the main comparison), then the paired tests; only
     the runs of ``task`` (``<task>_<robot>``, the folder under each root)."""
     roots = [roots] if isinstance(roots, Path) else [Path(r) for r in roots]
-    by_root = [(root, [r for r in load_rows(root) if r["group"] == task]) for root in roots if root.is_dir()]
+    by_root = [(root, load_rows(root, task)) for root in roots if root.is_dir()]
     by_root = [(root, rows) for root, rows in by_root if rows]
     if not by_root:
         return None
