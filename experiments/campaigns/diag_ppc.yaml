@@ -40,3 +40,14 @@ jobs:
     memory_gb: 12
     env: {OMP_NUM_THREADS: "1"}
     minutes: 240
+  - name: camvla_steps24k
+    # the schedule's length, the lever diag_stack.yaml tests on Stack (whose trainings all chose their last
+    # snapshot): 24,000 steps, 6 snapshots scored (every 4,000), 100 demos and 84 px as seed 0
+    run: >-
+      bc.py env=PickPlaceCan policy=camvla train.steps=24000 train.select_every=4000 'seeds=[0]'
+      name=camvla_steps24k "eval.views=[-90,-75,-60,-45,-30,-15,0,15,30,45,60,75,90]" eval.episodes=6
+      eval.seed=2500000 eval.placements=distinct eval.videos=0 eval.progress=false out_root=outputs/diag_ppc
+    done: outputs/diag_ppc/PickPlaceCan_Panda/camvla_steps24k/seed0/run.json
+    memory_gb: 6
+    env: {OMP_NUM_THREADS: "1"}
+    minutes: 240

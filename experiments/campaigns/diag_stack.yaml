@@ -1,0 +1,32 @@
+# Why Stack's CamVLA-lite misses the >= 70% gate (issue 13; 3 seeds: 70.4 / 67.3 / 63.5% = 67.0% on the
+# test grid's training views). Every Stack training so far (3 CamVLA, 3 baseline seeds) chose its last
+# snapshot: the selection score climbed to the end of the 12,000 steps (CamVLA seed 2: 8 / 51 / 54 / 64 /
+# 64 / 72% at 2k..12k), and 12,000 steps of 64 show the 92,209 training samples (100 demos x 13 views)
+# only 8.3 times. So the first lever is the length of the schedule: 24,000 steps, the cosine decay
+# stretched with it, 6 snapshots scored as in the recipe (every 4,000 steps), the rest unchanged.
+# Judged as diag_ppc.yaml judges a recipe: the 13 training views with placements of their own (seed
+# 2,500,000 on, 6 per view, distinct: 78 rollouts, disjoint from the test's and the selection's), the
+# same for every row, paired against seed 0's weights there (python experiments/compare.py <run> <ref>).
+#   python experiments/campaign.py experiments/campaigns/diag_stack.yaml --until HH:MM
+archive: [outputs/diag_stack]
+carries_over: true  # an unfinished training's checkpoint is archived (archive.py)
+env: {OMP_NUM_THREADS: "1"}
+jobs:
+  - name: camvla_reference
+    # seed 0 of Table 1 (12,000 steps), its weights on this file's 78 rollouts: the row the others pair with
+    run: >-
+      bc.py env=Stack policy=camvla weights=outputs/competence/Stack_Panda/camvla/seed0
+      name=camvla_reference "eval.views=[-90,-75,-60,-45,-30,-15,0,15,30,45,60,75,90]" eval.episodes=6
+      eval.seed=2500000 eval.placements=distinct eval.videos=0 eval.progress=false out_root=outputs/diag_stack
+    done: outputs/diag_stack/Stack_Panda/camvla_reference/run.json
+    minutes: 15
+    memory_gb: 3
+  - name: camvla_steps24k
+    # twice the schedule, the rest of the recipe as seed 0's
+    run: >-
+      bc.py env=Stack policy=camvla train.steps=24000 train.select_every=4000 'seeds=[0]' name=camvla_steps24k
+      "eval.views=[-90,-75,-60,-45,-30,-15,0,15,30,45,60,75,90]" eval.episodes=6 eval.seed=2500000
+      eval.placements=distinct eval.videos=0 eval.progress=false out_root=outputs/diag_stack
+    done: outputs/diag_stack/Stack_Panda/camvla_steps24k/seed0/run.json
+    minutes: 240
+    memory_gb: 5
