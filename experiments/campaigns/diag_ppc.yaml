@@ -51,3 +51,26 @@ jobs:
     memory_gb: 6
     env: {OMP_NUM_THREADS: "1"}
     minutes: 240
+  # as diag_stack.yaml: both weights again on 20 placements per training view (260 rollouts, seed
+  # 2,600,000 on), the pair that decides the schedule's length
+  - name: camvla_n100_reference_n260
+    run: >-
+      bc.py env=PickPlaceCan policy=camvla weights=outputs/competence/PickPlaceCan_Panda/camvla/seed0
+      name=camvla_n100_reference_n260 "eval.views=[-90,-75,-60,-45,-30,-15,0,15,30,45,60,75,90]"
+      eval.episodes=20 eval.seed=2600000 eval.placements=distinct eval.videos=0 eval.progress=false
+      out_root=outputs/diag_ppc
+    done: outputs/diag_ppc/PickPlaceCan_Panda/camvla_n100_reference_n260/run.json
+    env: {OMP_NUM_THREADS: "1"}
+    minutes: 25
+    memory_gb: 3
+  - name: camvla_steps24k_n260
+    run: >-
+      bc.py env=PickPlaceCan policy=camvla weights=outputs/diag_ppc/PickPlaceCan_Panda/camvla_steps24k/seed0
+      name=camvla_steps24k_n260 "eval.views=[-90,-75,-60,-45,-30,-15,0,15,30,45,60,75,90]"
+      eval.episodes=20 eval.seed=2600000 eval.placements=distinct eval.videos=0 eval.progress=false
+      out_root=outputs/diag_ppc
+    done: outputs/diag_ppc/PickPlaceCan_Panda/camvla_steps24k_n260/run.json
+    after: [camvla_steps24k]
+    env: {OMP_NUM_THREADS: "1"}
+    minutes: 25
+    memory_gb: 3

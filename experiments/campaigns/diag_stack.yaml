@@ -30,3 +30,23 @@ jobs:
     done: outputs/diag_stack/Stack_Panda/camvla_steps24k/seed0/run.json
     minutes: 240
     memory_gb: 5
+  # 78 rollouts resolve only large gains (the reference's Wilson interval is +-10 points), and a Stack
+  # rollout costs ~2 s: both weights again on 20 placements per training view (260 rollouts, seed
+  # 2,600,000 on, disjoint from the 78's), the pair that decides the lever
+  - name: camvla_reference_n260
+    run: >-
+      bc.py env=Stack policy=camvla weights=outputs/competence/Stack_Panda/camvla/seed0
+      name=camvla_reference_n260 "eval.views=[-90,-75,-60,-45,-30,-15,0,15,30,45,60,75,90]" eval.episodes=20
+      eval.seed=2600000 eval.placements=distinct eval.videos=0 eval.progress=false out_root=outputs/diag_stack
+    done: outputs/diag_stack/Stack_Panda/camvla_reference_n260/run.json
+    minutes: 15
+    memory_gb: 3
+  - name: camvla_steps24k_n260
+    run: >-
+      bc.py env=Stack policy=camvla weights=outputs/diag_stack/Stack_Panda/camvla_steps24k/seed0
+      name=camvla_steps24k_n260 "eval.views=[-90,-75,-60,-45,-30,-15,0,15,30,45,60,75,90]" eval.episodes=20
+      eval.seed=2600000 eval.placements=distinct eval.videos=0 eval.progress=false out_root=outputs/diag_stack
+    done: outputs/diag_stack/Stack_Panda/camvla_steps24k_n260/run.json
+    after: [camvla_steps24k]
+    minutes: 15
+    memory_gb: 3
