@@ -1,4 +1,4 @@
-# Why Stack's CamVLA-lite misses the >= 70% gate (issue 13; 3 seeds: 70.4 / 67.3 / 63.5% = 67.0% on the
+# Why Stack's CamVLA-lite misses the >= 70% gate (issue 13; 3 seeds: 70.4 / 67.3 / 63.5% = 67.1% on the
 # test grid's training views). Every Stack training so far (3 CamVLA, 3 baseline seeds) chose its last
 # snapshot: the selection score climbed to the end of the 12,000 steps (CamVLA seed 2: 8 / 51 / 54 / 64 /
 # 64 / 72% at 2k..12k), and 12,000 steps of 64 show the 92,209 training samples (100 demos x 13 views)
