@@ -102,6 +102,27 @@ def keep_freed_memory() -> bool:
         return False
 
 
+@functools.lru_cache(maxsize=4)
+def hardware_name(device: torch.device) -> str:
+    """What a training ran on, for its record: a CUDA device's name, or the CPU's model name (Linux's
+    ``/proc/cpuinfo``, else ``platform.processor()``) and torch's thread count, e.g.
+    ``"cpu: AMD EPYC, 2 threads"``. The same config trains at different speeds, and in another
+    precision (``resolve_precision``), on different machines, so a run resumed across machines says so.
+    """
+    device = torch.device(device)
+    if device.type == "cuda":
+        return f"cuda: {torch.cuda.get_device_name(device)}"
+    import platform
+
+    name = ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            name = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), "")
+    except OSError:
+        pass
+    return f"{device.type}: {name or platform.processor() or 'unknown'}, {torch.get_num_threads()} threads"
+
+
 def autocast(precision: str, device: torch.device):
     """The autocast context of a resolved precision (a no-op context for ``"fp32"``)."""
     if precision == "bf16":

@@ -73,7 +73,7 @@ from camvla_suite.data.dataset import collate
 from camvla_suite.logs import progress
 from policies.camvla_lite import CamVLALite, atomic_torch_save, compute_normalization
 from policies.config import PolicyConfig
-from policies.precision import PRECISIONS, autocast, keep_freed_memory, resolve_precision
+from policies.precision import PRECISIONS, autocast, hardware_name, keep_freed_memory, resolve_precision
 
 __all__ = [
     "CHECKPOINT_NAME",
@@ -374,10 +374,13 @@ def _checkpoint(
     rng_per_rank: list | None = None,
     ema: _EMA | None = None,
     elapsed_s: float | None = 0.0,
+    segments: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """The training state; ``rng_per_rank``: every rank's RNG state under DDP (``rng`` is rank 0's);
     ``elapsed_s``: the wall seconds the run has trained for up to here, over all its resumed calls
-    (None once a call resumed from a checkpoint that did not record them: unknown from then on)."""
+    (None once a call resumed from a checkpoint that did not record them: unknown from then on);
+    ``segments``: the steps each call trained up to here, on what and in which precision
+    (:func:`_segment`)."""
     extra = {} if rng_per_rank is None else {"rng_per_rank": rng_per_rank}
     if ema is not None:
         extra["ema"] = ema.state_dict()
@@ -395,15 +398,18 @@ def _checkpoint(
         "dataset_len": n_data,
         "world_size": 1 if rng_per_rank is None else len(rng_per_rank),
         "elapsed_s": elapsed_s,
+        "segments": segments or [],
         **extra,
     }
 
 
 def _restore(
     path: Path, policy, optimizer, scheduler, cfg: TrainConfig, n_data: int, ranks: _Ranks, ema: _EMA | None = None
-) -> tuple[int, float | None]:
-    """Load ``path`` into the objects; returns the step it was written at and the wall seconds
-    trained up to it (None when unknown: a checkpoint that predates that field, or one of its resumes).
+) -> tuple[int, float | None, list[dict[str, Any]]]:
+    """Load ``path`` into the objects; returns the step it was written at, the wall seconds trained
+    up to it (None when unknown: a checkpoint that predates that field, or one of its resumes) and the
+    segments trained up to it (:func:`_segment`; steps a checkpoint of an earlier version does not
+    account for are one segment whose hardware and precision are None: unknown).
 
     Each rank restores its own RNG state when the world size is the one the checkpoint was written
     with; otherwise rank 0 restores rank 0's and the other ranks keep their fresh ``seed + rank`` streams.
@@ -441,8 +447,23 @@ def _restore(
         _set_rng_state(ckpt["rng_per_rank"][ranks.rank])
     elif ranks.main:
         _set_rng_state(ckpt["rng"])
-    elapsed = ckpt.get("elapsed_s")
-    return int(ckpt["step"]), None if elapsed is None else float(elapsed)
+    elapsed, step = ckpt.get("elapsed_s"), int(ckpt["step"])
+    segments = [dict(seg) for seg in ckpt.get("segments", [])]
+    accounted = segments[-1]["steps"][1] if segments else 0
+    if accounted < step:
+        segments.append(_segment(accounted, step, None, None, None))
+    return step, None if elapsed is None else float(elapsed), segments
+
+
+def _segment(first: int, last: int, hardware: str | None, precision: str | None, seconds: float | None) -> dict:
+    """One call's share of a training: steps ``first`` to ``last``, trained on ``hardware``
+    (:func:`policies.precision.hardware_name`) in ``precision`` for ``seconds`` of wall time."""
+    return {
+        "steps": [int(first), int(last)],
+        "hardware": hardware,
+        "precision": precision,
+        "seconds": None if seconds is None else round(float(seconds), 1),
+    }
 
 
 # --------------------------------------------------------------------------------------------------
@@ -642,7 +663,9 @@ def train(
         rank), ``steps`` (total reached), ``seconds`` (this call's wall time) and ``seconds_total``
         (the run's: this call's plus the earlier calls' up to the checkpoint it resumed from; the
         work an interrupted call did after its last checkpoint is redone, so it is not counted; None
-        when a checkpoint in the chain did not record its time).
+        when a checkpoint in the chain did not record its time) and ``segments``, each call's steps with
+        the hardware and precision it trained them on (a run resumed on another machine may have
+        trained in bf16 on one and fp32 on the other).
 
     Raises:
         FileExistsError: ``resume=False`` and ``out_dir/checkpoint.pt`` exists.
@@ -683,10 +706,16 @@ def train(
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_schedule(s, cfg) / cfg.lr)
     ema = _EMA(policy, cfg.ema) if cfg.ema > 0 else None
     step, earlier_s = 0, 0.0  # earlier_s: the wall seconds of the calls this one resumes (None: unknown)
+    earlier_segments: list[dict[str, Any]] = []
     if resume:
-        step, earlier_s = _restore(ckpt_path, policy, optimizer, scheduler, cfg, n_data, ranks, ema)
+        step, earlier_s, earlier_segments = _restore(ckpt_path, policy, optimizer, scheduler, cfg, n_data, ranks, ema)
         if main:
             logger.info("resumed %s at step %d", ckpt_path, step)
+    first_step, hardware = step, hardware_name(device)
+
+    def segments_to(last: int, seconds: float) -> list[dict[str, Any]]:
+        return [*earlier_segments, _segment(first_step, last, hardware, precision, seconds)]
+
     model: torch.nn.Module = policy
     if ranks.distributed:
         # Broadcasts rank 0's parameters and buffers (the normalisation included) to every rank.
@@ -801,6 +830,7 @@ def train(
                             rng_per_rank,
                             ema,
                             elapsed_s=None if earlier_s is None else earlier_s + time.perf_counter() - start_time,
+                            segments=segments_to(step, time.perf_counter() - start_time),
                         ),
                         ckpt_path,
                     )
@@ -844,4 +874,5 @@ def train(
         "seconds": seconds,
         "seconds_total": None if earlier_s is None else earlier_s + seconds,
         "precision": precision,
+        "segments": segments_to(step, seconds) if step > first_step else earlier_segments,
     }

@@ -71,6 +71,8 @@ def test_ranks_end_with_bit_identical_parameters_and_metrics(ddp_root):
         result0, result1 = (
             {k: v for k, v in info(ddp_root, run, r)["result"].items() if k not in timing} for r in (0, 1)
         )
+        for result in (result0, result1):  # and each rank's segment times
+            result["segments"] = [{k: v for k, v in seg.items() if k != "seconds"} for seg in result["segments"]]
         assert result0 == result1, run  # all-reduced: the same on every rank
 
 

@@ -14,6 +14,7 @@ from torch.utils.data import Dataset
 
 from camvla_suite import geometry
 from policies import CamVLALite, PolicyConfig
+from policies.precision import hardware_name
 from policies.training import CHECKPOINT_NAME, POLICY_NAME, TrainConfig, lr_schedule, seeded_policy, train
 from tests.fakes import tiny_policy_options
 
@@ -240,6 +241,35 @@ def test_a_resumed_run_counts_the_wall_time_of_the_calls_before_it(tmp_path):
     resumed = train(make_policy(), ds, cfg, resume=True)
     assert resumed["seconds_total"] == pytest.approx(3600.0 + resumed["seconds"])
     assert 3600.0 < torch.load(path, weights_only=True)["elapsed_s"] <= resumed["seconds_total"]
+
+
+def test_a_resumed_run_records_what_each_call_trained_on(tmp_path):
+    """Each call's steps are a segment with its hardware and precision, carried through resumes; steps
+    a checkpoint of an earlier version trained are one segment whose hardware is unknown (None)."""
+    ds = SyntheticDemos(16)
+    cfg = config(tmp_path, steps=6, warmup_steps=0, checkpoint_every=2)
+    first = train(make_policy(), ds, cfg)
+    here = hardware_name(torch.device("cpu"))
+    assert here.startswith("cpu: ") and here.endswith(f"{torch.get_num_threads()} threads")
+    assert [(s["steps"], s["hardware"], s["precision"]) for s in first["segments"]] == [([0, 6], here, "fp32")]
+    path = tmp_path / "run" / CHECKPOINT_NAME
+    ckpt = torch.load(path, weights_only=True)
+    ckpt["step"], ckpt["segments"] = 4, [dict(first["segments"][0], steps=[0, 4], hardware="cuda: an older GPU")]
+    torch.save(ckpt, path)
+    resumed = train(make_policy(), ds, cfg, resume=True)
+    assert [(s["steps"], s["hardware"]) for s in resumed["segments"]] == [
+        ([0, 4], "cuda: an older GPU"),
+        ([4, 6], here),
+    ]
+    ckpt = torch.load(path, weights_only=True)
+    ckpt["step"] = 2
+    del ckpt["segments"]  # a checkpoint from before segments were recorded
+    torch.save(ckpt, path)
+    resumed = train(make_policy(), ds, cfg, resume=True)
+    assert [(s["steps"], s["hardware"], s["precision"]) for s in resumed["segments"]] == [
+        ([0, 2], None, None),
+        ([2, 6], here, "fp32"),
+    ]
 
 
 def test_seeded_policy_draws_its_initial_weights_from_the_seed_alone():
