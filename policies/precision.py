@@ -102,7 +102,6 @@ def keep_freed_memory() -> bool:
         return False
 
 
-@functools.lru_cache(maxsize=4)
 def hardware_name(device: torch.device) -> str:
     """What a training ran on, for its record: a CUDA device's name, or the CPU's model name (Linux's
     ``/proc/cpuinfo``, else ``platform.processor()``) and torch's thread count, e.g.
