@@ -10,7 +10,9 @@
 #   python experiments/campaign.py experiments/campaigns/diag_stack.yaml --until HH:MM
 archive: [outputs/diag_stack]
 carries_over: true  # an unfinished training's checkpoint is archived (archive.py)
-env: {OMP_NUM_THREADS: "1"}
+# 1 thread per job while two runners share the 2 cores; from step 13000 on (2026-12-24) this file ran alone
+# on the AVX2 EPYC with both threads, so that its decision came within one session
+env: {OMP_NUM_THREADS: "2"}
 jobs:
   - name: camvla_reference
     # seed 0 of Table 1 (12,000 steps), its weights on this file's 78 rollouts: the row the others pair with
