@@ -10,9 +10,10 @@
 #   python experiments/campaign.py experiments/campaigns/diag_stack.yaml --until HH:MM
 archive: [outputs/diag_stack]
 carries_over: true  # an unfinished training's checkpoint is archived (archive.py)
-# 1 thread per job while two runners share the 2 cores; from step 13000 on (2026-12-24) this file ran alone
-# on the AVX2 EPYC with both threads, so that its decision came within one session
-env: {OMP_NUM_THREADS: "2"}
+# 1 thread per job, two runners side by side on the 2 cores. Steps 13000-14000 ran alone with 2 threads
+# (2026-12-24, AVX2 EPYC, fp32): 1.3 steps/s against 1.07 with 1 thread beside another training, so
+# two 1-thread jobs do 1.6x the work of one 2-thread job, and the file went back to 1 thread
+env: {OMP_NUM_THREADS: "1"}
 jobs:
   - name: camvla_reference
     # seed 0 of Table 1 (12,000 steps), its weights on this file's 78 rollouts: the row the others pair with
