@@ -48,7 +48,9 @@ What the runner adds to the scripts' own resume:
   BC training's ``checkpoint.pt`` every ``train.checkpoint_every`` steps (``archive.py``), so a kill
   loses at most that interval, on any machine); a job with neither is not started. At the
   deadline the running job is stopped (SIGTERM to its process group, SIGKILL 60 s later), what it
-  finished is archived, and the runner exits 0.
+  finished is archived, and the runner exits 0. A BC training answers the SIGTERM with a checkpoint
+  at the step it reached (``policies.training``), so a deadline costs it only the step under way
+  (or the selection rollouts under way, which its resume redoes).
 
 Campaign file::
 

@@ -4,8 +4,9 @@
 (:func:`lr_schedule`), gradient clipping, TensorBoard scalars (``out_dir/tb``), a tqdm bar and
 ``logging``. Every ``checkpoint_every`` steps and at the end it writes ``out_dir/checkpoint.pt``
 atomically (temporary file in the same folder, fsync, ``os.replace``): model, optimizer, scheduler,
-step and the torch / numpy / python RNG states. ``resume=True`` continues from that checkpoint;
-the final policy is also written with :meth:`CamVLALite.save` to ``out_dir/policy.pt``.
+step and the torch / numpy / python RNG states; a SIGTERM (a campaign's deadline) writes one at the
+step reached before the process stops (:class:`_DeferredSigterm`). ``resume=True`` continues from
+that checkpoint; the final policy is also written with :meth:`CamVLALite.save` to ``out_dir/policy.pt``.
 
 Exact resume. The batches come from a seeded batch sampler whose order is a function of the step
 alone: epoch ``e`` is the permutation drawn from ``seed + e`` (a reshuffle every epoch), cut into
@@ -57,6 +58,8 @@ import math
 import os
 import random
 import shutil
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
@@ -631,6 +634,43 @@ def make_optimizer(policy: CamVLALite, cfg: TrainConfig, device: torch.device) -
     )
 
 
+class _DeferredSigterm:
+    """SIGTERM as a request the training loop answers at the end of its current step.
+
+    A campaign's ``--until`` (and ``kill``) stops a job with SIGTERM; unhandled, the run lost the
+    steps since its last periodic checkpoint (up to ``checkpoint_every``: ~15 min of a CPU run). While
+    installed, the signal only sets :attr:`requested`; the loop then writes a checkpoint at the step it
+    reached, and :meth:`resend` delivers the signal to the handler that was there before (the default
+    one ends the process as the signal would have). Only in the main thread of a single-process run:
+    under DDP the ranks would first have to agree on a step, so there the periodic checkpoints stay
+    the resume points.
+    """
+
+    def __init__(self, enabled: bool):
+        self.requested = False
+        self._enabled = enabled and threading.current_thread() is threading.main_thread()
+        self._previous = None
+
+    def install(self) -> None:
+        if self._enabled and signal.getsignal(signal.SIGTERM) not in (signal.SIG_IGN, None):  # ignored stays ignored
+            self._previous = signal.signal(signal.SIGTERM, self._request)
+        else:
+            self._enabled = False
+
+    def _request(self, signum, frame) -> None:
+        self.requested = True
+
+    def restore(self) -> None:
+        if self._enabled:
+            signal.signal(signal.SIGTERM, self._previous)
+
+    def resend(self, step: int, steps: int) -> None:
+        """After :meth:`restore`: the deferred signal, to the handler that was there before; if that
+        handler lets the process go on, the run still ends here (its checkpoint is written)."""
+        signal.raise_signal(signal.SIGTERM)
+        raise InterruptedError(f"SIGTERM at step {step}/{steps}: checkpointed; resume=True continues the run")
+
+
 def train(
     policy: CamVLALite,
     train_dataset: Dataset,
@@ -781,8 +821,39 @@ def train(
             if main:
                 logger.info("step %d was checkpointed but not scored: scoring it before training on", step)
             select(step)
+    checkpointed = step  # the step of the checkpoint on disk (a resumed run's is the one it read)
+
+    def save_checkpoint(step: int) -> None:
+        nonlocal checkpointed
+        rng_per_rank = None
+        if ranks.distributed:
+            rng_per_rank = [None] * ranks.world_size
+            dist.all_gather_object(rng_per_rank, _rng_state())
+        if main:
+            atomic_torch_save(
+                _checkpoint(
+                    policy,
+                    optimizer,
+                    scheduler,
+                    step,
+                    cfg,
+                    n_data,
+                    rng_per_rank,
+                    ema,
+                    elapsed_s=None if earlier_s is None else earlier_s + time.perf_counter() - start_time,
+                    segments=segments_to(step, time.perf_counter() - start_time),
+                ),
+                ckpt_path,
+            )
+            logger.info("checkpoint at step %d: %s", step, ckpt_path)
+        if ranks.distributed:
+            _barrier(device)  # nobody goes on (and may read it) before the file is complete
+        checkpointed = step
+
     batches = iter(loader)
     bar = progress(cfg.steps, "train", unit="step", initial=step, enabled=main)
+    stop = _DeferredSigterm(enabled=not ranks.distributed)
+    stop.install()
     try:
         while step < cfg.steps:
             batch = next(batches)
@@ -814,36 +885,22 @@ def train(
                         writer.add_scalar(k, v, step)
                     logger.info("step %d %s", step, _format_metrics(last_valid))
             if (cfg.checkpoint_every > 0 and step % cfg.checkpoint_every == 0) or step == cfg.steps:
-                rng_per_rank = None
-                if ranks.distributed:
-                    rng_per_rank = [None] * ranks.world_size
-                    dist.all_gather_object(rng_per_rank, _rng_state())
-                if main:
-                    atomic_torch_save(
-                        _checkpoint(
-                            policy,
-                            optimizer,
-                            scheduler,
-                            step,
-                            cfg,
-                            n_data,
-                            rng_per_rank,
-                            ema,
-                            elapsed_s=None if earlier_s is None else earlier_s + time.perf_counter() - start_time,
-                            segments=segments_to(step, time.perf_counter() - start_time),
-                        ),
-                        ckpt_path,
-                    )
-                    logger.info("checkpoint at step %d: %s", step, ckpt_path)
-                if ranks.distributed:
-                    _barrier(device)  # nobody goes on (and may read it) before the file is complete
+                save_checkpoint(step)
             if selector is not None and is_select_step(step):
                 select(step)
+            if stop.requested:
+                if checkpointed != step:
+                    save_checkpoint(step)
+                logger.info("SIGTERM at step %d/%d: stopping; resume=True continues from here", step, cfg.steps)
+                break
     finally:
+        stop.restore()
         bar.close()
         if writer is not None:
             writer.close()
         del batches  # shuts worker processes down
+    if stop.requested and step < cfg.steps:
+        stop.resend(step, cfg.steps)  # ends the process as the signal would have, before any policy.pt
 
     if main:
         final = ema.policy if ema else policy
@@ -865,6 +922,8 @@ def train(
     seconds = time.perf_counter() - start_time
     if main:
         logger.info("trained to step %d in %.1f s; policy saved to %s", step, seconds, out_dir / POLICY_NAME)
+    if stop.requested:  # at the last step: the run is complete, the process still stops
+        stop.resend(step, cfg.steps)
     selected = {"selected_step": chosen["step"]} if main and history else {}
     return {
         **last_train,

@@ -6,6 +6,8 @@ Tiny networks on a synthetic in-memory dataset in DemoDataset's format; about 10
 from __future__ import annotations
 
 import math
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -37,9 +39,17 @@ class SyntheticDemos(Dataset):
     Args:
         n: number of samples.
         fail_on_call: ``__getitem__`` raises RuntimeError on this call (1-based), simulating a kill.
+        sigterm_on_call: ``__getitem__`` sends this process SIGTERM on this call (a campaign's stop).
     """
 
-    def __init__(self, n: int = 32, chunk: int = 4, seed: int = 0, fail_on_call: int | None = None):
+    def __init__(
+        self,
+        n: int = 32,
+        chunk: int = 4,
+        seed: int = 0,
+        fail_on_call: int | None = None,
+        sigterm_on_call: int | None = None,
+    ):
         g = torch.Generator().manual_seed(seed)
         rng = np.random.default_rng(seed)
         self.images = torch.randint(0, 256, (n, 3, 32, 32), dtype=torch.uint8, generator=g)
@@ -54,6 +64,7 @@ class SyntheticDemos(Dataset):
         self.T[:3, 3] = torch.tensor([0.5, 0.0, 0.8])
         self.omega = torch.from_numpy(geometry.matrix_to_axis_angle(R)).float()
         self.fail_on_call = fail_on_call
+        self.sigterm_on_call = sigterm_on_call
         self.calls = 0
 
     def __len__(self) -> int:
@@ -63,6 +74,8 @@ class SyntheticDemos(Dataset):
         self.calls += 1
         if self.fail_on_call is not None and self.calls == self.fail_on_call:
             raise RuntimeError("simulated kill")
+        if self.calls == self.sigterm_on_call:
+            os.kill(os.getpid(), signal.SIGTERM)
         return {
             "image": self.images[i],
             "proprio": self.proprio[i],
@@ -223,6 +236,44 @@ def test_resume_after_kill_matches_uninterrupted_run(tmp_path):
     result = train(resumed, SyntheticDemos(32), cfg, resume=True)
     assert result["steps"] == cfg.steps
     assert torch.load(tmp_path / "killed" / CHECKPOINT_NAME, weights_only=True)["step"] == cfg.steps
+    for (k, a), b in zip(reference.state_dict().items(), resumed.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=1e-6, msg=k)
+
+
+class _Terminated(Exception):
+    pass
+
+
+def test_sigterm_checkpoints_the_step_reached_and_the_resumed_run_matches_an_uninterrupted_one(tmp_path):
+    """A SIGTERM while step 15's batch is collated (checkpoints every 10): the step finishes, a
+    checkpoint at step 15 is written, the signal then reaches the handler installed before training
+    (here one that raises), and no policy.pt exists; resuming from step 15 ends where an uninterrupted
+    run of the same seed ends. A run that is not signalled leaves that handler in place."""
+
+    def terminated(signum, frame):
+        raise _Terminated
+
+    previous = signal.signal(signal.SIGTERM, terminated)
+    try:
+        cfg_ref = config(tmp_path, out_dir=str(tmp_path / "reference"))
+        reference = make_policy()
+        train(reference, SyntheticDemos(32), cfg_ref)
+        assert signal.getsignal(signal.SIGTERM) is terminated
+
+        cfg = config(tmp_path, out_dir=str(tmp_path / "stopped"))
+        stopped = SyntheticDemos(32, sigterm_on_call=32 + 14 * cfg.batch_size + 1)  # as in the kill test
+        with pytest.raises(_Terminated):
+            train(make_policy(), stopped, cfg)
+        assert signal.getsignal(signal.SIGTERM) is terminated
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    ckpt = torch.load(tmp_path / "stopped" / CHECKPOINT_NAME, weights_only=True)
+    assert ckpt["step"] == 15  # not the step-10 checkpoint: nothing is lost
+    assert [s["steps"] for s in ckpt["segments"]] == [[0, 15]]
+    assert not (tmp_path / "stopped" / POLICY_NAME).exists()
+
+    resumed = make_policy(seed=99)
+    assert train(resumed, SyntheticDemos(32), cfg, resume=True)["steps"] == cfg.steps
     for (k, a), b in zip(reference.state_dict().items(), resumed.state_dict().values(), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=1e-6, msg=k)
 
