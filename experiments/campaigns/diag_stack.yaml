@@ -47,6 +47,7 @@ jobs:
   - name: camvla_steps24k_n260
     run: >-
       bc.py env=Stack policy=camvla weights=outputs/diag_stack/Stack_Panda/camvla_steps24k/seed0
+      train.steps=24000 train.select_every=4000
       name=camvla_steps24k_n260 "eval.views=[-90,-75,-60,-45,-30,-15,0,15,30,45,60,75,90]" eval.episodes=20
       eval.seed=2600000 eval.placements=distinct eval.videos=0 eval.progress=false out_root=outputs/diag_stack
     done: outputs/diag_stack/Stack_Panda/camvla_steps24k_n260/run.json
