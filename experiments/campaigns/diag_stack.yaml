@@ -54,3 +54,25 @@ jobs:
     after: [camvla_steps24k]
     minutes: 15
     memory_gb: 3
+  # Result (2026-12-24): 24k steps 72.3% [66.6, 77.4] against the reference's 70.0% [64.2, 75.2] on the
+  # 260 (48 vs 42 discordant, McNemar p = 0.6): twice the compute for no resolved gain, so the rows keep
+  # 12,000 steps. The next lever costs nothing per step: an exponential moving average of the weights
+  # (decay 0.999, a horizon of ~1,000 of the 12,000 steps; snapshots and the saved policy are the EMA),
+  # which the NutAssemblySquare state recipe gained 33/39 against 30/39 from (docs/competence.md)
+  - name: camvla_ema
+    run: >-
+      bc.py env=Stack policy=camvla train.ema=0.999 'seeds=[0]' name=camvla_ema
+      "eval.views=[-90,-75,-60,-45,-30,-15,0,15,30,45,60,75,90]" eval.episodes=6 eval.seed=2500000
+      eval.placements=distinct eval.videos=0 eval.progress=false out_root=outputs/diag_stack
+    done: outputs/diag_stack/Stack_Panda/camvla_ema/seed0/run.json
+    minutes: 240
+    memory_gb: 5
+  - name: camvla_ema_n260
+    run: >-
+      bc.py env=Stack policy=camvla weights=outputs/diag_stack/Stack_Panda/camvla_ema/seed0 train.ema=0.999
+      name=camvla_ema_n260 "eval.views=[-90,-75,-60,-45,-30,-15,0,15,30,45,60,75,90]" eval.episodes=20
+      eval.seed=2600000 eval.placements=distinct eval.videos=0 eval.progress=false out_root=outputs/diag_stack
+    done: outputs/diag_stack/Stack_Panda/camvla_ema_n260/run.json
+    after: [camvla_ema]
+    minutes: 15
+    memory_gb: 3
