@@ -6,7 +6,8 @@
 # density and feature source / pose on Lift; then Stack's and PickPlaceCan's seeds (both near their
 # gate: their failures are the image features' localisation, docs/competence.md; diag_ppc.yaml found
 # neither 200 demos nor 128 px a lever, so they keep the recipe), NutAssemblySquare, density on Stack,
-# multi-task. The pages: python experiments/report.py --bc outputs/competence --out reports
+# multi-task; each table's third seeds last. The pages:
+#   python experiments/report.py --bc outputs/competence --out reports
 #   python experiments/campaign.py experiments/campaigns/tables.yaml [--status]
 # memory_gb: a job's peak resident memory, its training views held in memory (frames x views x 84 x
 # 84 x 3 bytes) + ~2.5 GB, so that the two runners never hold two large jobs at once (campaign.py).
@@ -279,20 +280,6 @@ jobs:
     after: [camvla_PickPlaceCan_seed0]
     minutes: 130
     memory_gb: 6
-  - name: camvla_PickPlaceCan_seed2
-    run: >-
-      bc.py env=PickPlaceCan policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/camvla/seed2/run.json
-    after: [camvla_PickPlaceCan_seed0]
-    minutes: 150
-    memory_gb: 6
-  - name: baseline_PickPlaceCan_seed2
-    run: >-
-      bc.py env=PickPlaceCan policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/baseline/seed2/run.json
-    after: [camvla_PickPlaceCan_seed0]
-    minutes: 130
-    memory_gb: 6
   # NutAssemblySquare's state bound on its own recipe (docs/competence.md, NutAssemblySquare): the
   # stock one (5k steps, 100 demos) scored 5.1% on the selection rollouts; 300 demos, the object
   # quaternions as rotation matrices and a 512-wide net scored 87.3% +- 3.8 over 3 seeds at 50k steps
@@ -331,20 +318,6 @@ jobs:
     run: >-
       bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1]" eval.episodes=20 eval.progress=false out_root=outputs/competence
     done: outputs/competence/NutAssemblySquare_Panda/baseline/seed1/run.json
-    after: [camvla_NutAssemblySquare_seed0]
-    minutes: 130
-    memory_gb: 7
-  - name: camvla_NutAssemblySquare_seed2
-    run: >-
-      bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/camvla/seed2/run.json
-    after: [camvla_NutAssemblySquare_seed0]
-    minutes: 150
-    memory_gb: 7
-  - name: baseline_NutAssemblySquare_seed2
-    run: >-
-      bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/baseline/seed2/run.json
     after: [camvla_NutAssemblySquare_seed0]
     minutes: 130
     memory_gb: 7
@@ -495,7 +468,38 @@ jobs:
     minutes: 300
     memory_gb: 17
 
-  # Density's third seed, last: with 2 seeds per row the tables can be reported if compute runs out (stated)
+  # Third seeds, last: Table 1's (PickPlaceCan, NutAssemblySquare) and then density's. On the 2-core
+  # AVX2 machine (fp32, ~0.7 steps/s per 1-thread job) every table is first filled at 2 seeds, so that
+  # they can be reported with 2 seeds per row if compute runs out (stated on the page)
+  - name: camvla_PickPlaceCan_seed2
+    run: >-
+      bc.py env=PickPlaceCan policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/camvla/seed2/run.json
+    after: [camvla_PickPlaceCan_seed0]
+    minutes: 150
+    memory_gb: 6
+  - name: baseline_PickPlaceCan_seed2
+    run: >-
+      bc.py env=PickPlaceCan policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/baseline/seed2/run.json
+    after: [camvla_PickPlaceCan_seed0]
+    minutes: 130
+    memory_gb: 6
+  - name: camvla_NutAssemblySquare_seed2
+    run: >-
+      bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/camvla/seed2/run.json
+    after: [camvla_NutAssemblySquare_seed0]
+    minutes: 150
+    memory_gb: 7
+  - name: baseline_NutAssemblySquare_seed2
+    run: >-
+      bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/baseline/seed2/run.json
+    after: [camvla_NutAssemblySquare_seed0]
+    minutes: 130
+    memory_gb: 7
+  # Density's third seed
   - name: density_camvla_train30_seed2
     run: >-
       bc.py env=Lift policy=camvla data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
