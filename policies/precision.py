@@ -15,7 +15,9 @@ and no AMX (the Lift runs' config, other jobs paused), fp32 158 -> bf16 381 samp
 loss to 2e-5 relative (docs/competence.md, "Speed").
 
 Measured and not used (``benchmarks/train_throughput.py``, CamVLA-lite at 84 px, batch 64, 2 cores
-with AMX): channels-last convolutions (fp32 175 -> 171-186 ms per step, bf16 95 -> 110 ms) and
+with AMX): channels-last convolutions (fp32 175 -> 171-186 ms per step, bf16 95 -> 110 ms; on one
+thread of the AVX2-only AMD EPYC beside two trainings, fp32 2.41 -> 3.53 s per step, medians of 3
+alternating rounds, 2026-12-25) and
 ``torch.compile`` of the encoder (slower than eager here, after a 17-34 s compile).
 
 Example:
