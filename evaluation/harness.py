@@ -14,6 +14,11 @@ the training interval), in ``workers`` env processes, and returns (and writes) t
 - files in ``out_dir``: ``results.json`` (config, summary, per view, per episode), ``per_view.csv``,
   ``success_vs_azimuth.png`` (seen views filled, unseen hollow) and ``videos/*.mp4``.
 
+An evaluation with an ``out_dir`` survives being killed: each finished episode is appended to
+``out_dir/episodes.partial.jsonl`` as it arrives, and a later call with the same policy file (by
+checksum), env and options runs only the episodes it lacks (a journal of other options is started
+afresh). The journal is removed once ``results.json`` is written.
+
 The executed action follows the policy's variant: base-frame actions go straight to the env;
 camera-frame actions go through :class:`wrappers.CameraCentricAction` with the rotation from
 ``hand_eye``: ``"policy"`` (the variant's own source: the geometric head's prediction from the
@@ -81,6 +86,11 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+#: finished episodes of an evaluation under way, in its ``out_dir`` (see the module docstring)
+EPISODE_JOURNAL = "episodes.partial.jsonl"
+#: options that do not change an episode's outcome: a journal written under other values is reused
+_JOURNAL_FREE_OPTIONS = ("workers", "progress", "out_dir", "videos", "video_scale")
 
 #: Default first evaluation seed: far from the demo seeds (``spec.seed * 100003 + k``).
 EVAL_SEED = 1_000_000
@@ -682,24 +692,28 @@ def evaluate(
             ) from exc
     init_args = (source, spec_dict, cfg.to_dict(), instruction, 1 if workers > 1 else 0)
     start = time.perf_counter()
-    episodes: list[dict[str, Any]] = []
-    bar = progress(len(jobs), f"eval {label or info.label}", unit="ep", enabled=cfg.progress)
-    if workers <= 1:
+    journal = _Journal.open(out_dir, path, spec_dict, cfg, instruction)
+    episodes: list[dict[str, Any]] = list(journal.episodes)
+    done = {(e["view_index"], e["episode"]) for e in episodes}
+    jobs = [job for job in jobs if (job[0], job[1]) not in done]
+    total = len(jobs) + len(episodes)
+    bar = progress(total, f"eval {label or info.label}", unit="ep", initial=len(episodes), enabled=cfg.progress)
+    if jobs and workers <= 1:
         _init_worker(*init_args)
         if "error" in _WORKER:
             raise _WORKER.pop("error")
         try:
             for job in jobs:
-                episodes.append(_run_episode(job))
+                episodes.append(journal.add(_run_episode(job), time.perf_counter() - start))
                 bar.update()
         finally:
             _WORKER["env"].close()
             _WORKER.clear()
-    else:
+    elif jobs:
         ctx = mp.get_context("spawn")  # no forked GL contexts or torch thread pools
-        with ctx.Pool(workers, initializer=_init_worker, initargs=init_args) as pool:
+        with ctx.Pool(min(workers, len(jobs)), initializer=_init_worker, initargs=init_args) as pool:
             for record in pool.imap_unordered(_run_episode, jobs):
-                episodes.append(record)
+                episodes.append(journal.add(record, time.perf_counter() - start))
                 bar.update()
                 bar.set_postfix(success=f"{np.mean([e['success'] for e in episodes]):.2f}", refresh=False)
     bar.close()
@@ -720,12 +734,76 @@ def evaluate(
         "grid": grid.name,
         **summarize(episodes, grid, train_azimuths),
         "episodes": episodes,
-        "seconds": time.perf_counter() - start,
+        "seconds": journal.earlier_s + time.perf_counter() - start,  # the killed calls' seconds included
         "workers": workers,
     }
     if out_dir is not None:
         write_results(results, out_dir)
+    journal.remove()
     return results
+
+
+class _Journal:
+    """The finished episodes of an evaluation, one JSON line each, under ``out_dir``: a killed
+    evaluation resumed with the same policy, env and options runs only what it lacks."""
+
+    def __init__(self, path: Path | None, key: dict[str, Any], episodes: list[dict[str, Any]], earlier_s: float):
+        self.path, self.key, self.episodes, self.earlier_s = path, key, episodes, earlier_s
+
+    @classmethod
+    def open(cls, out_dir: Path | None, policy_path: Path | None, spec: dict, cfg: EvalConfig, instruction: str):
+        """The journal of this evaluation (none without an ``out_dir`` or for a policy object,
+        which has no checksum); a journal of another policy file, env or options is discarded."""
+        import hashlib
+        import json
+
+        if out_dir is None or policy_path is None:
+            return cls(None, {}, [], 0.0)
+        options = {k: v for k, v in cfg.to_dict().items() if k not in _JOURNAL_FREE_OPTIONS}
+        digest = hashlib.sha256(policy_path.read_bytes()).hexdigest()
+        key = json.loads(
+            json.dumps({"policy_sha256": digest, "env": spec, "options": options, "instruction": instruction})
+        )
+        path = out_dir / EPISODE_JOURNAL
+        episodes: list[dict[str, Any]] = []
+        earlier_s = 0.0
+        if path.is_file():
+            lines = path.read_text().splitlines()
+            try:
+                header = json.loads(lines[0]) if lines else {}
+            except json.JSONDecodeError:
+                header = {}
+            if header.get("key") == key:
+                for line in lines[1:]:
+                    try:
+                        entry = json.loads(line)
+                    except json.JSONDecodeError:  # a line cut short by the kill: that episode runs again
+                        break
+                    episodes.append(entry["episode"])
+                    earlier_s = float(entry["elapsed_s"])
+                log.info("%s: %d finished episodes resumed (%.0f s)", path, len(episodes), earlier_s)
+            else:
+                log.warning("%s: written for another policy file, env or options; starting afresh", path)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp")  # rewritten whole: no cut-off line is kept
+        entries = [{"key": key}] + [{"episode": e, "elapsed_s": earlier_s} for e in episodes]
+        tmp.write_text("".join(json.dumps(entry) + "\n" for entry in entries))
+        os.replace(tmp, path)
+        return cls(path, key, episodes, earlier_s)
+
+    def add(self, episode: dict[str, Any], seconds: float) -> dict[str, Any]:
+        """Append a finished episode (``seconds``: this call's so far) and return it."""
+        import json
+
+        if self.path is not None:
+            with open(self.path, "a") as f:
+                f.write(json.dumps({"episode": episode, "elapsed_s": self.earlier_s + seconds}) + "\n")
+                f.flush()
+        return episode
+
+    def remove(self) -> None:
+        if self.path is not None:
+            self.path.unlink(missing_ok=True)
 
 
 def _execution_source(pc: _PolicyInfo, cfg: EvalConfig) -> str:

@@ -14,7 +14,9 @@ PPO run's resumable state (``ppo.zip``, ``vecnormalize.pkl``; ``view_curriculum.
 an unfinished BC training's resumable state: a ``train/`` folder with a ``checkpoint.pt`` and no
 ``run.json`` beside it yet keeps that checkpoint (weights, optimiser, RNG states: the resume is
 exact) and the best-scoring selection snapshot its ``selection.json`` names (the one the training
-would pick so far), so that ``bc.py`` continues it on a new machine instead of starting at step 0.
+would pick so far), so that ``bc.py`` continues it on a new machine instead of starting at step 0. Likewise an
+evaluation under way keeps its journal of finished episodes (``episodes.partial.jsonl``), and the
+resumed evaluation runs only the episodes it lacks.
 Once the run has its ``run.json``, ``save`` deletes that resume state from the archive again (git's
 history keeps each saved version: ~19 MB for a CamVLA-lite checkpoint).
 What is not: finished trainings' checkpoints, the other snapshots, ``policy_last.pt``, TensorBoard
@@ -55,6 +57,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from camvla_suite.data.demos import file_lock
+from evaluation.harness import EPISODE_JOURNAL
 from policies.training import CHECKPOINT_NAME as CHECKPOINT
 from policies.training import SNAPSHOT_DIR as SNAPSHOTS
 from policies.training import best_snapshot
@@ -66,7 +69,7 @@ OUTPUTS = ROOT / "outputs"
 ARCHIVE = ROOT / "reports" / "runs"
 
 #: file names a run keeps in git (fnmatch patterns on the name alone)
-KEPT = ("*.json", "*.csv", "*.md", "policy.pt", "ppo.zip", "vecnormalize.pkl")
+KEPT = ("*.json", "*.csv", "*.md", "policy.pt", "ppo.zip", "vecnormalize.pkl", EPISODE_JOURNAL)
 #: folders never kept, wherever they are: TensorBoard logs, videos, Hydra's config copies
 SKIPPED_DIRS = ("tb", "videos", ".hydra")
 #: the largest file ``save`` keeps by default (a CamVLA-lite policy.pt is about 6 MB)
@@ -85,11 +88,11 @@ class Summary:
     copied: list[str] = field(default_factory=list)
     unchanged: list[str] = field(default_factory=list)
     kept: list[str] = field(default_factory=list)  # restore: present and different, left as it was
-    removed: list[str] = field(default_factory=list)  # save: resume files of trainings that have finished
+    removed: list[str] = field(default_factory=list)  # save: resume files of runs that have finished
 
     def line(self) -> str:
         line = f"{len(self.copied)} copied, {len(self.unchanged)} unchanged, {len(self.kept)} kept as they were"
-        return line + (f", {len(self.removed)} resume files of finished trainings removed" if self.removed else "")
+        return line + (f", {len(self.removed)} resume files of finished runs removed" if self.removed else "")
 
 
 def resume_files(train_dir: Path) -> list[Path]:
@@ -120,10 +123,12 @@ def kept_files(root: Path) -> list[Path]:
 
 
 def _archived_resume_files(folder: Path) -> list[Path]:
-    """Every checkpoint and snapshot of a ``train/`` folder in the archive under ``folder``."""
+    """Every checkpoint and snapshot of a ``train/`` folder, and every evaluation's episode journal,
+    in the archive under ``folder``."""
     if not folder.is_dir():
         return []
-    return sorted([*folder.rglob(f"train/{CHECKPOINT}"), *folder.rglob(f"train/{SNAPSHOTS}/*.pt")])
+    journals = folder.rglob(EPISODE_JOURNAL)
+    return sorted([*folder.rglob(f"train/{CHECKPOINT}"), *folder.rglob(f"train/{SNAPSHOTS}/*.pt"), *journals])
 
 
 def _copy_atomic(src: Path, dst: Path) -> None:
@@ -178,7 +183,8 @@ def _save_locked(folders: list[Path], outputs: Path, archive: Path, max_mb: floa
             continue
         _copy_atomic(src, dst)
         summary.copied.append(name)
-    # resume state the plan no longer holds: a training that has finished, a snapshot no longer the best
+    # resume state the plan no longer holds: a training that has finished, a snapshot no longer the
+    # best, the journal of an evaluation that has written its results
     planned = {dst for _, dst, _ in plan}
     for folder in folders:
         prefix = _relative_to_outputs(folder, outputs)

@@ -526,7 +526,8 @@ def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages: dic
         )
     if len(results) > 1:
         plot_success_vs_azimuth(results, run_dir / "eval" / "success_vs_azimuth.png")
-    stages["eval_s"] = round(time.perf_counter() - start, 1)
+    # the rollouts' seconds, those of a killed evaluation that this one resumed included
+    stages["eval_s"] = round(max(time.perf_counter() - start, sum(r["seconds"] for r in results)), 1)
     table = format_table(results)
     header = (
         f"{' + '.join(e.task for e in envs)} / {envs[0].robot}: {cfg.data.n_demos} demos x "

@@ -167,6 +167,22 @@ def test_an_unfinished_training_carries_its_checkpoint_and_best_snapshot_until_i
     }
 
 
+def test_an_evaluation_under_way_carries_its_episode_journal_until_its_results_are_written(tmp_path):
+    outputs, store = tmp_path / "outputs", tmp_path / "runs"
+    evaluation = outputs / "competence" / "Door_Panda" / "camvla" / "seed0" / "eval"
+    evaluation.mkdir(parents=True)
+    (evaluation / archive.EPISODE_JOURNAL).write_text('{"key": {}}\n{"episode": {}, "elapsed_s": 3.0}\n')
+    name = f"competence/Door_Panda/camvla/seed0/eval/{archive.EPISODE_JOURNAL}"
+    assert archive.save([outputs / "competence"], outputs, store).copied == [name]
+    assert archive.restore(tmp_path / "fresh", store).copied == [name]
+
+    (evaluation / archive.EPISODE_JOURNAL).unlink()  # what evaluate() does once results.json is written
+    (evaluation / "results.json").write_text("{}")
+    done = archive.save([outputs / "competence"], outputs, store)
+    assert done.removed == [name] and done.copied == ["competence/Door_Panda/camvla/seed0/eval/results.json"]
+    assert not (store / name).exists()
+
+
 def test_a_resume_file_over_its_limit_is_refused_by_name(tmp_path, monkeypatch):
     outputs, store = tmp_path / "outputs", tmp_path / "runs"
     _unfinished_training(outputs)

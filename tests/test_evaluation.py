@@ -152,6 +152,56 @@ def test_distinct_placements_give_every_rollout_its_own_seed(saved):
 
 
 @pytest.mark.robosuite
+def test_a_killed_evaluation_resumes_from_its_journal_and_matches_an_uninterrupted_one(saved, tmp_path, monkeypatch):
+    from evaluation import harness
+
+    spec = EnvSpec("Lift", horizon=150)
+    cfg = dict(views=[0, 15], episodes=2, horizon=3, workers=1, progress=False)
+    whole = evaluate(saved["camvla"], spec, EvalConfig(**cfg, out_dir=tmp_path / "whole"))
+    assert not (tmp_path / "whole" / harness.EPISODE_JOURNAL).exists()  # removed once results.json is written
+
+    real, ran = harness._run_episode, []
+
+    def killed_after_three(job):
+        if len(ran) == 3:
+            raise KeyboardInterrupt  # the deadline's kill, after three finished episodes
+        ran.append(job)
+        return real(job)
+
+    out = tmp_path / "resumed"
+    monkeypatch.setattr(harness, "_run_episode", killed_after_three)
+    with pytest.raises(KeyboardInterrupt):
+        evaluate(saved["camvla"], spec, EvalConfig(**cfg, out_dir=out))
+    journal = out / harness.EPISODE_JOURNAL
+    assert len(journal.read_text().splitlines()) == 1 + 3 and not (out / "results.json").exists()
+    with open(journal, "a") as f:
+        f.write('{"episode": {"view_ind')  # a line cut short by the kill: that episode runs again
+
+    ran.clear()
+    monkeypatch.setattr(harness, "_run_episode", lambda job: ran.append(job) or real(job))
+    resumed = evaluate(saved["camvla"], spec, EvalConfig(**{**cfg, "progress": True}, out_dir=out))  # not in the key
+    assert [(vi, ep) for vi, ep, _ in ran] == [(1, 1)]  # only the missing episode ran
+    assert not journal.exists()
+
+    def outcome(res):
+        return [{k: v for k, v in e.items() if k not in ("seconds", "video")} for e in res["episodes"]]
+
+    assert outcome(resumed) == outcome(whole)
+    assert resumed["summary"] == whole["summary"]
+    assert resumed["seconds"] >= sum(e["seconds"] for e in resumed["episodes"][:3])
+
+    # a journal of other options (or another policy file) is not reused
+    monkeypatch.setattr(harness, "_run_episode", killed_after_three)
+    ran.clear()
+    with pytest.raises(KeyboardInterrupt):
+        evaluate(saved["camvla"], spec, EvalConfig(**cfg, out_dir=out))
+    ran.clear()
+    monkeypatch.setattr(harness, "_run_episode", lambda job: ran.append(job) or real(job))
+    evaluate(saved["baseline"], spec, EvalConfig(**cfg, out_dir=out))
+    assert len(ran) == 4
+
+
+@pytest.mark.robosuite
 def test_worker_that_cannot_start_fails_the_evaluation(saved, tmp_path):
     cfg = EvalConfig(views=[0], episodes=2, horizon=2, workers=2, hand_eye="noisy", noise_deg=5.0, progress=False)
     with pytest.raises(RuntimeError, match="needs a camera-frame policy"):
