@@ -747,8 +747,8 @@ class _Journal:
     """The finished episodes of an evaluation, one JSON line each, under ``out_dir``: a killed
     evaluation resumed with the same policy, env and options runs only what it lacks."""
 
-    def __init__(self, path: Path | None, key: dict[str, Any], episodes: list[dict[str, Any]], earlier_s: float):
-        self.path, self.key, self.episodes, self.earlier_s = path, key, episodes, earlier_s
+    def __init__(self, path: Path | None, episodes: list[dict[str, Any]], earlier_s: float):
+        self.path, self.episodes, self.earlier_s = path, episodes, earlier_s
 
     @classmethod
     def open(cls, out_dir: Path | None, policy_path: Path | None, spec: dict, cfg: EvalConfig, instruction: str):
@@ -758,7 +758,7 @@ class _Journal:
         import json
 
         if out_dir is None or policy_path is None:
-            return cls(None, {}, [], 0.0)
+            return cls(None, [], 0.0)
         options = {k: v for k, v in cfg.to_dict().items() if k not in _JOURNAL_FREE_OPTIONS}
         digest = hashlib.sha256(policy_path.read_bytes()).hexdigest()
         key = json.loads(
@@ -789,7 +789,7 @@ class _Journal:
         entries = [{"key": key}] + [{"episode": e, "elapsed_s": earlier_s} for e in episodes]
         tmp.write_text("".join(json.dumps(entry) + "\n" for entry in entries))
         os.replace(tmp, path)
-        return cls(path, key, episodes, earlier_s)
+        return cls(path, episodes, earlier_s)
 
     def add(self, episode: dict[str, Any], seconds: float) -> dict[str, Any]:
         """Append a finished episode (``seconds``: this call's so far) and return it."""
