@@ -203,8 +203,9 @@ def _absolute(path) -> Path:
     return Path(hydra.utils.to_absolute_path(str(path)))
 
 
-def prepare_data(cfg: DictConfig, env: DictConfig) -> tuple[Path, list[Path]]:
-    """Collect (or top up) the demos and render the training views; returns both paths."""
+def prepare_data(cfg: DictConfig, env: DictConfig, render: bool = True) -> tuple[Path, list[Path]]:
+    """Collect (or top up) the demos and render the training views (``render=False``: only name
+    their files, for a run that trains no further); returns both paths."""
     from camvla_suite.data.demos import collect_demos
     from camvla_suite.data.render import render_views
 
@@ -229,7 +230,7 @@ def prepare_data(cfg: DictConfig, env: DictConfig) -> tuple[Path, list[Path]]:
         )
     if cfg.policy.observation == "state":  # the privileged bound sees no image: nothing to render
         return path, []
-    views = render_views(path, cfg.data.train_views, image_size=cfg.policy.image_size)
+    views = render_views(path, cfg.data.train_views, image_size=cfg.policy.image_size, paths_only=not render)
     return path, views
 
 
@@ -432,14 +433,17 @@ def run_one(cfg: DictConfig, policy_dict: dict, name: str, envs, run_dir: Path) 
                         f"start again, or name=<other> for a new run"
                     )
                 shutil.rmtree(run_dir)
+            source, trained = training_source(cfg, run_dir)
             start = time.perf_counter()
-            data = [prepare_data(cfg, env) for env in envs]
+            data = [prepare_data(cfg, env, render=source is None and trained is None) for env in envs]
             stages["data_s"] = round(time.perf_counter() - start, 1)
         if distributed:
             dist.barrier()  # rank 0 has collected and rendered
             if not is_rank_zero():
-                data = [(demo_path(cfg, env), _rendered(cfg, env)) for env in envs]
-        return _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages)
+                source, trained = training_source(cfg, run_dir)
+                train_again = source is None and trained is None
+                data = [(demo_path(cfg, env), _rendered(cfg, env) if train_again else []) for env in envs]
+        return _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages, source, trained)
     finally:
         if distributed:
             dist.destroy_process_group()
@@ -457,28 +461,46 @@ def _rendered(cfg, env):
     return render_views(demo_path(cfg, env), cfg.data.train_views, image_size=cfg.policy.image_size, progress=False)
 
 
-def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages: dict) -> dict:
-    """Train on every task's demos, then (rank 0) evaluate per task and write the tables (and the
-    seconds each stage took into ``stages``)."""
+def training_source(cfg: DictConfig, run_dir: Path) -> tuple[Path | None, dict | None]:
+    """Where the run's weights come from: ``(the finished run it evaluates, None)`` (``weights=``, or
+    a run saved with another's weights), ``(None, its own finished training's metrics)`` (a resumed
+    run whose evaluation was interrupted) or ``(None, None)``: train. Only the last needs the rendered
+    training views."""
     import json
+
+    from policies.training import finished_training
+
+    source = weights_source(cfg)
+    if source is None and (run_dir / "train" / "reused.json").is_file():
+        source = Path(json.loads((run_dir / "train" / "reused.json").read_text())["from"])
+    if source is not None or not cfg.resume:
+        return source, None
+    return None, finished_training(run_dir / "train", cfg.train.steps)
+
+
+def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages: dict, source, trained) -> dict:
+    """Train on every task's demos (unless :func:`training_source` found the weights), then (rank 0)
+    evaluate per task and write the tables (and the seconds each stage took into ``stages``)."""
 
     from camvla_suite.data.demos import open_demos, read_spec
     from camvla_suite.logs import write_json
     from evaluation import evaluate, format_table, plot_success_vs_azimuth
-    from policies import PolicyConfig, TrainConfig, seeded_policy, train
+    from policies import CamVLALite, PolicyConfig, TrainConfig, seeded_policy, train
     from policies.training import CHECKPOINT_NAME, POLICY_NAME
 
     resume = bool(cfg.resume) and (run_dir / "train" / CHECKPOINT_NAME).is_file()
     start = time.perf_counter()
-    source = weights_source(cfg)
     earlier_s = 0.0  # a resumed training's wall seconds before this call (0 where they are unknown)
-    if source is None and (run_dir / "train" / "reused.json").is_file():  # a run saved with another's weights
-        source = Path(json.loads((run_dir / "train" / "reused.json").read_text())["from"])
-    if source is not None:
+    if source is not None or trained is not None:
         if not is_rank_zero():
             return {}
         instructions = [demo_instruction(path) for path, _ in data]
-        policy_cfg, train_metrics = reuse_weights(source, policy_dict, run_dir / "train")
+        if source is not None:
+            policy_cfg, train_metrics = reuse_weights(source, policy_dict, run_dir / "train")
+        else:
+            log.info("%s: trained to step %d already; evaluating its policy", name, trained["steps"])
+            policy_cfg, train_metrics = CamVLALite.load(run_dir / "train" / POLICY_NAME).config, trained
+            earlier_s = train_metrics["seconds_total"] or 0.0
     else:
         train_ds, valid_ds, instructions, object_dim = build_datasets(cfg, data)
         extra = {"object_dim": object_dim} if object_dim else {}

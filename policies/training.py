@@ -85,6 +85,7 @@ __all__ = [
     "TRAIN_CHECKPOINT_FORMAT",
     "TrainConfig",
     "best_snapshot",
+    "finished_training",
     "lr_schedule",
     "make_optimizer",
     "optimization_step",
@@ -417,9 +418,7 @@ def _restore(
     Each rank restores its own RNG state when the world size is the one the checkpoint was written
     with; otherwise rank 0 restores rank 0's and the other ranks keep their fresh ``seed + rank`` streams.
     """
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(ckpt, dict) or ckpt.get("format") != TRAIN_CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not a training checkpoint (format {TRAIN_CHECKPOINT_FORMAT!r})")
+    ckpt = _load_checkpoint(path)
     # a checkpoint that predates a field was trained as PolicyConfig.from_saved reads it
     saved, now = PolicyConfig.from_saved(ckpt["policy_config"]).to_dict(), policy.config.to_dict()
     if saved != now:
@@ -450,12 +449,51 @@ def _restore(
         _set_rng_state(ckpt["rng_per_rank"][ranks.rank])
     elif ranks.main:
         _set_rng_state(ckpt["rng"])
+    return _progress(ckpt)
+
+
+def _load_checkpoint(path: Path) -> dict:
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(ckpt, dict) or ckpt.get("format") != TRAIN_CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not a training checkpoint (format {TRAIN_CHECKPOINT_FORMAT!r})")
+    return ckpt
+
+
+def _progress(ckpt: dict) -> tuple[int, float | None, list[dict[str, Any]]]:
+    """A checkpoint's step, the wall seconds trained up to it and its segments (see :func:`_restore`)."""
     elapsed, step = ckpt.get("elapsed_s"), int(ckpt["step"])
     segments = [dict(seg) for seg in ckpt.get("segments", [])]
     accounted = segments[-1]["steps"][1] if segments else 0
     if accounted < step:
         segments.append(_segment(accounted, step, None, None, None))
     return step, None if elapsed is None else float(elapsed), segments
+
+
+def finished_training(out_dir: str | os.PathLike, steps: int) -> dict[str, Any] | None:
+    """What :func:`train` returns on resuming the finished training in ``out_dir`` (it trains no
+    further), read from its checkpoint and selection record alone; None if the training there has not
+    reached ``steps`` and saved its policy.
+
+    No dataset is needed, so ``bc.py`` resumes a run whose evaluation was interrupted without
+    rendering its training views again (~50 min per task on a fresh machine).
+    """
+    out_dir = Path(out_dir)
+    ckpt_path = out_dir / CHECKPOINT_NAME
+    if not ((out_dir / POLICY_NAME).is_file() and ckpt_path.is_file()):
+        return None
+    ckpt = _load_checkpoint(ckpt_path)
+    step, elapsed, segments = _progress(ckpt)
+    if step < steps:
+        return None
+    chosen = best_snapshot(_read_selection(out_dir / SELECTION_NAME, step))
+    return {
+        "steps": step,
+        "seconds": 0.0,
+        "seconds_total": elapsed,
+        "precision": segments[-1]["precision"] if segments else None,
+        "segments": segments,
+        **({"selected_step": chosen["step"]} if chosen else {}),
+    }
 
 
 def _segment(first: int, last: int, hardware: str | None, precision: str | None, seconds: float | None) -> dict:

@@ -107,6 +107,23 @@ def test_bc_debug_runs_end_to_end_and_resumes(tmp_path):
     rows = (run / "eval" / "hand_eye_error.csv").read_text().splitlines()
     assert len(rows) == 1 + 5 and (run / "eval" / "hand_eye_error.png").stat().st_size > 5000  # header + train45
 
+    # a finished training whose evaluation is resumed on a fresh machine renders no training views
+    views = [path for path in cached if path.parent.name.endswith(".views")]
+    for path in views:
+        path.unlink()
+    (run / "run.json").unlink()
+    again = run_bc(tmp_path, "train.steps=6", "resume=true")
+    assert "trained to step 6 already" in again.stdout + again.stderr
+    assert not any(path.exists() for path in views)
+    again_info = json.loads((run / "run.json").read_text())
+    assert again_info["views"] == info["views"]
+    segments = [
+        [(s["steps"], s["hardware"], s["precision"]) for s in i["train"]["segments"]] for i in (info, again_info)
+    ]
+    assert segments[0] == segments[1]  # the seconds: the checkpoint's, before the last selection
+    assert again_info["stages_s"]["train_s"] >= round(trained_s, 1) > 0
+    assert again_info["summary"] == info["summary"]  # the same policy on the same episodes
+
 
 @pytest.mark.robosuite
 def test_bc_debug_baseline(tmp_path, debug_lift_data):

@@ -17,7 +17,15 @@ from torch.utils.data import Dataset
 from camvla_suite import geometry
 from policies import CamVLALite, PolicyConfig
 from policies.precision import hardware_name
-from policies.training import CHECKPOINT_NAME, POLICY_NAME, TrainConfig, lr_schedule, seeded_policy, train
+from policies.training import (
+    CHECKPOINT_NAME,
+    POLICY_NAME,
+    TrainConfig,
+    finished_training,
+    lr_schedule,
+    seeded_policy,
+    train,
+)
 from tests.fakes import tiny_policy_options
 
 INSTRUCTIONS = ("lift the cube", "open the door")
@@ -450,6 +458,28 @@ def test_ema_and_rollout_selection_pick_the_best_snapshot(tmp_path):
     assert not torch.equal(last.trunk[0].weight, policy.trunk[0].weight)
     selection = json.loads((tmp_path / "selection.json").read_text())
     assert selection["chosen"]["step"] == 4 and len(selection["snapshots"]) == 2
+
+
+def test_a_finished_training_is_read_from_its_folder_as_resuming_it_would_return(tmp_path):
+    """finished_training: the metrics train(resume=True) returns for a finished run (chosen snapshot,
+    wall time, segments), without a dataset; None for a folder that has not reached ``steps``."""
+    cfg = TrainConfig(steps=8, batch_size=8, warmup_steps=1, lr=1e-3, select_every=4, log_every=4, out_dir=tmp_path)
+
+    def selector(step, path):
+        return {"score": 1.0 if step == 4 else 0.5}
+
+    assert finished_training(tmp_path, 8) is None  # nothing trained yet
+    first = train(CamVLALite(PolicyConfig.camvla(**TINY)), SyntheticDemos(32), cfg, selector=selector)
+    read = finished_training(tmp_path, 8)
+    resumed = train(CamVLALite(PolicyConfig.camvla(**TINY)), SyntheticDemos(32), cfg, resume=True, selector=selector)
+    assert read["selected_step"] == resumed["selected_step"] == first["selected_step"] == 4
+    assert read["steps"] == resumed["steps"] == 8 and read["segments"] == resumed["segments"]
+    assert [seg["steps"] for seg in read["segments"]] == [seg["steps"] for seg in first["segments"]] == [[0, 8]]
+    assert read["seconds_total"] == pytest.approx(first["seconds_total"], abs=0.5)
+    assert read["precision"] == first["precision"]
+    assert finished_training(tmp_path, 12) is None  # a longer schedule trains on
+    (tmp_path / POLICY_NAME).unlink()
+    assert finished_training(tmp_path, 8) is None  # stopped between its last checkpoint and its policy
 
 
 def test_a_run_stopped_between_checkpoint_and_selection_scores_that_step_on_resume(tmp_path):

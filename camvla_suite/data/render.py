@@ -118,6 +118,7 @@ def render_views(
     overwrite: bool = False,
     progress: bool = True,
     workers: int = 0,
+    paths_only: bool = False,
 ) -> list[Path]:
     """Render views of every demo in a demo file; returns the view files (existing ones are kept).
 
@@ -133,6 +134,7 @@ def render_views(
         progress: show a progress bar.
         workers: processes rendering views side by side (each its own env and files); 0 = one per
             CPU core, capped by the number of views to render; 1 = in this process.
+        paths_only: return the views' files, rendering none (a file may not exist yet).
 
     Raises:
         DemoFileError: not a demo file. ValueError: a bad view spec.
@@ -156,6 +158,8 @@ def render_views(
             resolved = renderer.orbit.resolve(view)
             path = out_dir / f"{view_key(resolved, size, drift, drift_seed, render_quality)}.hdf5"
             written.append(path)
+            if paths_only:
+                continue
             if path.exists() and not overwrite:
                 check_views_file(path, fingerprint)
                 continue
