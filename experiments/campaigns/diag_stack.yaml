@@ -76,3 +76,17 @@ jobs:
     after: [camvla_ema]
     minutes: 15
     memory_gb: 3
+  # Result (2026-12-25): the EMA 72.7% [67.0, 77.7] against 70.0% on the 260 (43 vs 36, p = 0.5). Both
+  # levers left the failures' cause alone: the cube located to ~1 cm by features 6 px wide. The next lever
+  # is the encoder's capacity at the same 21 x 21 feature map (twice the widths, 2.5x the step's cost:
+  # 0.31 -> 0.78 s per bf16 step on one Zen 4 thread beside two jobs; ResNet-18's 3 x 3 map at 84 px
+  # would coarsen the keypoints instead, 1.18 s). Only for a machine with bf16 units (~2-3 h); fp32 on
+  # the AVX2 EPYC would take ~15 h. Judged on the 260 rollouts directly, against camvla_reference_n260.
+  - name: camvla_wide
+    run: >-
+      bc.py env=Stack policy=camvla "policy.encoder_channels=[64,128,128,256]" 'seeds=[0]' name=camvla_wide
+      "eval.views=[-90,-75,-60,-45,-30,-15,0,15,30,45,60,75,90]" eval.episodes=20 eval.seed=2600000
+      eval.placements=distinct eval.videos=0 eval.progress=false out_root=outputs/diag_stack
+    done: outputs/diag_stack/Stack_Panda/camvla_wide/seed0/run.json
+    minutes: 180
+    memory_gb: 6
