@@ -106,9 +106,12 @@ def keep_freed_memory() -> bool:
 
 def hardware_name(device: torch.device) -> str:
     """What a training ran on, for its record: a CUDA device's name, or the CPU's model name (Linux's
-    ``/proc/cpuinfo``, else ``platform.processor()``) and torch's thread count, e.g.
-    ``"cpu: AMD EPYC, 2 threads"``. The same config trains at different speeds, and in another
-    precision (``resolve_precision``), on different machines, so a run resumed across machines says so.
+    ``/proc/cpuinfo``, else ``platform.processor()``), whether it has bf16 units and torch's thread
+    count, e.g. ``"cpu: AMD EPYC (bf16 units), 2 threads"``. The same config trains at different
+    speeds, and in another precision (``resolve_precision``), on different machines, so a run resumed
+    across machines says so; one model name can cover both kinds (an AVX2-only EPYC and a Zen 4 one
+    with AVX512-BF16 both read "AMD EPYC" here, and trained this project's 12k-step runs at 1.35 and
+    0.29 s per step in fp32 and bf16).
     """
     device = torch.device(device)
     if device.type == "cuda":
@@ -121,7 +124,8 @@ def hardware_name(device: torch.device) -> str:
             name = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), "")
     except OSError:
         pass
-    return f"{device.type}: {name or platform.processor() or 'unknown'}, {torch.get_num_threads()} threads"
+    units = " (bf16 units)" if cpu_has_bf16_units() else ""
+    return f"{device.type}: {name or platform.processor() or 'unknown'}{units}, {torch.get_num_threads()} threads"
 
 
 def autocast(precision: str, device: torch.device):

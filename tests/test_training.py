@@ -16,7 +16,7 @@ from torch.utils.data import Dataset
 
 from camvla_suite import geometry
 from policies import CamVLALite, PolicyConfig
-from policies.precision import hardware_name
+from policies.precision import cpu_has_bf16_units, hardware_name
 from policies.training import (
     CHECKPOINT_NAME,
     POLICY_NAME,
@@ -310,6 +310,7 @@ def test_a_resumed_run_records_what_each_call_trained_on(tmp_path):
     first = train(make_policy(), ds, cfg)
     here = hardware_name(torch.device("cpu"))
     assert here.startswith("cpu: ") and here.endswith(f"{torch.get_num_threads()} threads")
+    assert ("(bf16 units)" in here) == cpu_has_bf16_units()
     assert [(s["steps"], s["hardware"], s["precision"]) for s in first["segments"]] == [([0, 6], here, "fp32")]
     path = tmp_path / "run" / CHECKPOINT_NAME
     ckpt = torch.load(path, weights_only=True)
