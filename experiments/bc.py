@@ -481,7 +481,6 @@ def training_source(cfg: DictConfig, run_dir: Path) -> tuple[Path | None, dict |
 def _train_and_evaluate(cfg, policy_dict, name, envs, run_dir, data, stages: dict, source, trained) -> dict:
     """Train on every task's demos (unless :func:`training_source` found the weights), then (rank 0)
     evaluate per task and write the tables (and the seconds each stage took into ``stages``)."""
-
     from camvla_suite.data.demos import open_demos, read_spec
     from camvla_suite.logs import write_json
     from evaluation import evaluate, format_table, plot_success_vs_azimuth
