@@ -90,3 +90,6 @@ jobs:
     done: outputs/diag_stack/Stack_Panda/camvla_wide/seed0/run.json
     minutes: 180
     memory_gb: 6
+  # Result (2026-12-25): twice the widths 65.0% [59.0, 70.5] against the reference's 70.0% on the 260
+  # (38 vs 51 discordant, McNemar p = 0.2; selection 13 / 44 / 54 / 62 / 69 / 64% at 2k..12k, 10k chosen;
+  # 7,603 s of bf16 training on one thread beside two jobs): capacity is not the lever either
