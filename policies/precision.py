@@ -110,8 +110,7 @@ def hardware_name(device: torch.device) -> str:
     count, e.g. ``"cpu: AMD EPYC (bf16 units), 2 threads"``. The same config trains at different
     speeds, and in another precision (``resolve_precision``), on different machines, so a run resumed
     across machines says so; one model name can cover both kinds (an AVX2-only EPYC and a Zen 4 one
-    with AVX512-BF16 both read "AMD EPYC" here, and trained this project's 12k-step runs at 1.35 and
-    0.29 s per step in fp32 and bf16).
+    with AVX512-BF16 both read "AMD EPYC"; their speeds: docs/competence.md, "Speed").
     """
     device = torch.device(device)
     if device.type == "cuda":
