@@ -93,3 +93,17 @@ jobs:
   # Result (2026-12-25): twice the widths 65.0% [59.0, 70.5] against the reference's 70.0% on the 260
   # (38 vs 51 discordant, McNemar p = 0.2; selection 13 / 44 / 54 / 62 / 69 / 64% at 2k..12k, 10k chosen;
   # 7,603 s of bf16 training on one thread beside two jobs): capacity is not the lever either
+  # The failures grasp the cube off-centre across the camera's ray (2.0 cm against 1.0 cm in the
+  # successes), i.e. sideways in the image, where a position is read off pixels: 3 pixels at 84 px (0.66 cm
+  # each at the orbit's pivot), the cube 6 px wide, the keypoints on a 21 x 21 map. PickPlaceCan's 128 px
+  # run (67.9% against 69.2%, diag_ppc.yaml) tested pixels against an error along the ray (depth), which
+  # pixels resolve less; Stack's is the case they should. 128 px (the paper profile's size): a 32 x 32
+  # map, the cube ~9 px, ~2.3x the step's cost and images' memory. Renders the 13 views at 128 px first.
+  - name: camvla_128px
+    run: >-
+      bc.py env=Stack policy=camvla policy.image_size=128 'seeds=[0]' name=camvla_128px
+      "eval.views=[-90,-75,-60,-45,-30,-15,0,15,30,45,60,75,90]" eval.episodes=20 eval.seed=2600000
+      eval.placements=distinct eval.videos=0 eval.progress=false out_root=outputs/diag_stack
+    done: outputs/diag_stack/Stack_Panda/camvla_128px/seed0/run.json
+    minutes: 240
+    memory_gb: 11

@@ -356,6 +356,80 @@ jobs:
     after: [camvla_Stack_seed0]
     minutes: 35
     memory_gb: 3
+  # Third seeds: Table 1's (PickPlaceCan, NutAssemblySquare) and then Lift density's. Planned last on the
+  # 2-core AVX2 machine (fp32, ~0.7 steps/s per 1-thread job), so that every table would first be filled
+  # at 2 seeds; moved ahead of Stack's density rows and the multi-task jobs on 2026-12-25 (below)
+  - name: camvla_PickPlaceCan_seed2
+    run: >-
+      bc.py env=PickPlaceCan policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/camvla/seed2/run.json
+    after: [camvla_PickPlaceCan_seed0]
+    minutes: 150
+    memory_gb: 6
+  - name: baseline_PickPlaceCan_seed2
+    run: >-
+      bc.py env=PickPlaceCan policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/PickPlaceCan_Panda/baseline/seed2/run.json
+    after: [camvla_PickPlaceCan_seed0]
+    minutes: 130
+    memory_gb: 6
+  - name: camvla_NutAssemblySquare_seed2
+    run: >-
+      bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/camvla/seed2/run.json
+    after: [camvla_NutAssemblySquare_seed0]
+    minutes: 150
+    memory_gb: 7
+  - name: baseline_NutAssemblySquare_seed2
+    run: >-
+      bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/NutAssemblySquare_Panda/baseline/seed2/run.json
+    after: [camvla_NutAssemblySquare_seed0]
+    minutes: 130
+    memory_gb: 7
+  # Density's third seed
+  - name: density_camvla_train30_seed2
+    run: >-
+      bc.py env=Lift policy=camvla data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-train30/seed2/run.json
+    minutes: 120
+    memory_gb: 3
+  - name: density_baseline_train30_seed2
+    run: >-
+      bc.py env=Lift policy=baseline data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/baseline-train30/seed2/run.json
+    minutes: 100
+    memory_gb: 3
+  - name: density_camvla_dagger_train30_seed2
+    run: >-
+      bc.py env=Lift policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Lift_Panda/camvla-train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla_dagger-train30/seed2/run.json
+    after: [density_camvla_train30_seed2]
+    minutes: 30
+    memory_gb: 3
+  - name: density_camvla_train45_seed2
+    run: >-
+      bc.py env=Lift policy=camvla data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla-train45/seed2/run.json
+    minutes: 120
+    memory_gb: 3
+  - name: density_baseline_train45_seed2
+    run: >-
+      bc.py env=Lift policy=baseline data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/baseline-train45/seed2/run.json
+    minutes: 100
+    memory_gb: 3
+  - name: density_camvla_dagger_train45_seed2
+    run: >-
+      bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
+    done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed2/run.json
+    after: [density_camvla_train45_seed2]
+    minutes: 30
+    memory_gb: 3
+  # Stack's density rows and the multi-task policies wait for diag_stack.yaml's camvla_128px (2026-12-25):
+  # were 128 px to lift Stack's CamVLA over its 70% gate, Stack's rows would change recipe, and its
+  # density rows (whose 15-deg rows are Table 1's) with them; the 17 GB multi-task jobs would not fit
+  # beside that 11 GB diagnostic either. The third seeds above need neither, so they run first.
   - name: density_Stack_camvla_train30_seed0
     run: >-
       bc.py env=Stack policy=camvla data.train_views=train30 "seeds=[0]" eval.episodes=20 eval.progress=false out_root=outputs/competence
@@ -468,76 +542,6 @@ jobs:
     minutes: 300
     memory_gb: 17
 
-  # Third seeds, last: Table 1's (PickPlaceCan, NutAssemblySquare) and then density's. On the 2-core
-  # AVX2 machine (fp32, ~0.7 steps/s per 1-thread job) every table is first filled at 2 seeds, so that
-  # they can be reported with 2 seeds per row if compute runs out (stated on the page)
-  - name: camvla_PickPlaceCan_seed2
-    run: >-
-      bc.py env=PickPlaceCan policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/camvla/seed2/run.json
-    after: [camvla_PickPlaceCan_seed0]
-    minutes: 150
-    memory_gb: 6
-  - name: baseline_PickPlaceCan_seed2
-    run: >-
-      bc.py env=PickPlaceCan policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/PickPlaceCan_Panda/baseline/seed2/run.json
-    after: [camvla_PickPlaceCan_seed0]
-    minutes: 130
-    memory_gb: 6
-  - name: camvla_NutAssemblySquare_seed2
-    run: >-
-      bc.py env=NutAssemblySquare policy=camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/camvla/seed2/run.json
-    after: [camvla_NutAssemblySquare_seed0]
-    minutes: 150
-    memory_gb: 7
-  - name: baseline_NutAssemblySquare_seed2
-    run: >-
-      bc.py env=NutAssemblySquare policy=baseline "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/NutAssemblySquare_Panda/baseline/seed2/run.json
-    after: [camvla_NutAssemblySquare_seed0]
-    minutes: 130
-    memory_gb: 7
-  # Density's third seed
-  - name: density_camvla_train30_seed2
-    run: >-
-      bc.py env=Lift policy=camvla data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-train30/seed2/run.json
-    minutes: 120
-    memory_gb: 3
-  - name: density_baseline_train30_seed2
-    run: >-
-      bc.py env=Lift policy=baseline data.train_views=train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/baseline-train30/seed2/run.json
-    minutes: 100
-    memory_gb: 3
-  - name: density_camvla_dagger_train30_seed2
-    run: >-
-      bc.py env=Lift policy=camvla_dagger data.train_views=train30 weights=outputs/competence/Lift_Panda/camvla-train30 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla_dagger-train30/seed2/run.json
-    after: [density_camvla_train30_seed2]
-    minutes: 30
-    memory_gb: 3
-  - name: density_camvla_train45_seed2
-    run: >-
-      bc.py env=Lift policy=camvla data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla-train45/seed2/run.json
-    minutes: 120
-    memory_gb: 3
-  - name: density_baseline_train45_seed2
-    run: >-
-      bc.py env=Lift policy=baseline data.train_views=train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/baseline-train45/seed2/run.json
-    minutes: 100
-    memory_gb: 3
-  - name: density_camvla_dagger_train45_seed2
-    run: >-
-      bc.py env=Lift policy=camvla_dagger data.train_views=train45 weights=outputs/competence/Lift_Panda/camvla-train45 "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
-    done: outputs/competence/Lift_Panda/camvla_dagger-train45/seed2/run.json
-    after: [density_camvla_train45_seed2]
-    minutes: 30
-    memory_gb: 3
   - name: density_Stack_camvla_dagger_train15_seed2
     run: >-
       bc.py env=Stack policy=camvla_dagger weights=outputs/competence/Stack_Panda/camvla "seeds=[0,1,2]" eval.episodes=20 eval.progress=false out_root=outputs/competence
