@@ -98,7 +98,8 @@ jobs:
   # each at the orbit's pivot), the cube 6 px wide, the keypoints on a 21 x 21 map. PickPlaceCan's 128 px
   # run (67.9% against 69.2%, diag_ppc.yaml) tested pixels against an error along the ray (depth), which
   # pixels resolve less; Stack's is the case they should. 128 px (the paper profile's size): a 32 x 32
-  # map, the cube ~9 px, ~2.3x the step's cost and images' memory. Renders the 13 views at 128 px first.
+  # map, the cube ~9 px, ~2.3x the step's cost and images' memory (7,855 frames x 13 views: 4.7 GiB).
+  # Renders the 13 views at 128 px first.
   - name: camvla_128px
     run: >-
       bc.py env=Stack policy=camvla policy.image_size=128 'seeds=[0]' name=camvla_128px
@@ -106,4 +107,4 @@ jobs:
       eval.placements=distinct eval.videos=0 eval.progress=false out_root=outputs/diag_stack
     done: outputs/diag_stack/Stack_Panda/camvla_128px/seed0/run.json
     minutes: 240
-    memory_gb: 11
+    memory_gb: 7
